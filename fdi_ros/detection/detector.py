@@ -1,0 +1,193 @@
+"""Fault decision logic on EKF parameter estimates: the seed's C·σ rule and stronger rules.
+
+Each monitored fault watches one estimated parameter θ_i (``f_a`` for the actuator
+current, ``f_s`` for the position sensor) through its normalised estimate
+``z_i = θ̂_i / σ_i``. Rules:
+
+- ``threshold`` (the seed's): alarm while ``|θ̂_i| > C_i·σ_i``.
+- ``cusum``: a two-sided CUSUM on z_i with drift ``k`` and decision level ``h``; the alarm
+  holds while the statistic stays above ``h`` (a change detector that answers the seed's
+  call for "more sophisticated decision logic": it accumulates small persistent evidence
+  and ignores single-sample excursions).
+- every rule can add persistence: ``on_count`` consecutive exceedances to raise the alarm
+  and ``off_count`` consecutive non-exceedances to clear it;
+- ``nis_gate`` (optional): a sample whose NIS is above the gate (the model could not
+  explain the innovation, as at an unmodelled load step) cannot *start* an alarm; this is
+  the innovation-consistency test of the onset transient.
+
+Isolation: the faults are decided independently; a status says which fault it is. Levels
+follow diagnostic_msgs: OK 0, WARN 1 (statistic above ``warn_fraction`` of the threshold),
+ERROR 2 (fault detected). ROS-free; the detector node wraps it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+FAULTS = {
+    "actuator_current": ("f_a", "actuator current", "A"),
+    "position_sensor": ("f_s", "position sensor", "rad"),
+}
+
+
+class DetectorConfigError(ValueError):
+    pass
+
+
+@dataclass
+class FaultRule:
+    fault: str                 # key, e.g. actuator_current
+    param: str                 # estimated parameter, e.g. f_a
+    label: str                 # human name, e.g. "actuator current"
+    unit: str = ""
+    rule: str = "threshold"    # threshold | cusum
+    C: float = 5.0             # threshold multiplier (threshold rule)
+    k: float = 0.5             # CUSUM drift (in σ)
+    h: float = 10.0            # CUSUM decision level
+    on_count: int = 1
+    off_count: int = 1
+    warn_fraction: float = 0.8
+    nis_gate: float = 0.0      # 0 = off
+
+    @classmethod
+    def from_dict(cls, fault: str, d: dict) -> "FaultRule":
+        default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
+        d = dict(d)
+        known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
+                 "warn_fraction", "nis_gate"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
+        param = d.get("param", default[0])
+        if not isinstance(param, str) or not param:
+            raise DetectorConfigError(f"{fault}.param: the estimated parameter name is missing")
+        rule = d.get("rule", "threshold")
+        if rule not in ("threshold", "cusum"):
+            raise DetectorConfigError(f"{fault}.rule: must be 'threshold' or 'cusum', got {rule!r}")
+        if rule == "threshold" and "C" not in d:
+            raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
+
+        def num(name, lo, default_v, integer=False):
+            v = d.get(name, default_v)
+            ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+            if isinstance(v, bool) or not ok or not math.isfinite(v) or v < lo:
+                kind = "an integer" if integer else "a number"
+                raise DetectorConfigError(f"{fault}.{name}: must be {kind} >= {lo}, got {v!r}")
+            return int(v) if integer else float(v)
+
+        return cls(fault=fault, param=param, label=str(d.get("label", default[1])),
+                   unit=str(d.get("unit", default[2])), rule=rule,
+                   C=num("C", 0.0, 5.0), k=num("k", 0.0, 0.5), h=num("h", 0.0, 10.0),
+                   on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
+                   warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0))
+
+
+@dataclass
+class FaultStatus:
+    fault: str
+    label: str
+    param: str
+    level: int
+    active: bool
+    estimate: float
+    sigma: float
+    statistic: float           # |θ̂|/σ (threshold) or the CUSUM statistic
+    threshold: float           # C (threshold) or h (cusum), in the statistic's units
+    onset: float | None        # time the current alarm started
+    message: str
+    t: float
+
+
+@dataclass
+class _State:
+    active: bool = False
+    on_run: int = 0
+    off_run: int = 0
+    onset: float | None = None
+    g_pos: float = 0.0
+    g_neg: float = 0.0
+
+
+class Detector:
+    """Applies one :class:`FaultRule` per fault to a stream of estimates."""
+
+    def __init__(self, rules: list[FaultRule]):
+        if not rules:
+            raise DetectorConfigError("no faults configured")
+        self.rules = list(rules)
+        self.reset()
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Detector":
+        return cls(rules_from_params(d))
+
+    def reset(self) -> None:
+        self._st = {r.fault: _State() for r in self.rules}
+
+    def step(self, t: float, estimates: dict, nis: float | None = None) -> list[FaultStatus]:
+        """``estimates``: name → (mean, σ). Returns one status per configured fault."""
+        out = []
+        for r in self.rules:
+            st = self._st[r.fault]
+            mean, sigma = estimates.get(r.param, (math.nan, math.nan))
+            if not (math.isfinite(mean) and math.isfinite(sigma) and sigma > 0):
+                out.append(FaultStatus(r.fault, r.label, r.param, ERROR, st.active, mean, sigma,
+                                       math.nan, math.nan, st.onset,
+                                       f"no valid estimate of {r.param}", t))
+                continue
+            z = mean / sigma
+            if r.rule == "threshold":
+                stat, thr = abs(z), r.C
+            else:
+                st.g_pos = max(0.0, st.g_pos + z - r.k)
+                st.g_neg = max(0.0, st.g_neg - z - r.k)
+                stat, thr = max(st.g_pos, st.g_neg), r.h
+            exceed = stat > thr
+            gated = r.nis_gate > 0 and nis is not None and nis > r.nis_gate
+            if exceed and not (gated and not st.active):
+                st.on_run += 1
+                st.off_run = 0
+            elif not exceed:
+                st.off_run += 1
+                st.on_run = 0
+            else:
+                st.on_run = 0
+            if not st.active and st.on_run >= r.on_count:
+                st.active, st.onset = True, t
+            elif st.active and st.off_run >= r.off_count:
+                st.active, st.onset = False, None
+                if r.rule == "cusum":
+                    st.g_pos = st.g_neg = 0.0
+            if st.active:
+                level = ERROR
+                msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
+                       f"{r.param}={mean:+.4g} {r.unit} ({stat:.1f} > {thr:.1f})")
+            elif stat > r.warn_fraction * thr:
+                level = WARN
+                msg = f"{r.label} approaching fault threshold ({stat:.1f} of {thr:.1f})"
+            else:
+                level = OK
+                msg = f"{r.label} OK"
+            out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
+                                   stat, thr, st.onset, msg, t))
+        return out
+
+
+def rules_from_params(d: dict) -> list[FaultRule]:
+    """Build rules from (flattened or nested) detector parameters: ``faults: [names]`` and
+    per fault ``<name>.C``, ``<name>.rule``, …"""
+    from ..estimation.config import _unflatten
+
+    d = _unflatten(dict(d))
+    faults = d.get("faults", list(FAULTS))
+    if isinstance(faults, str) or not isinstance(faults, (list, tuple)) or not faults:
+        raise DetectorConfigError(f"faults: expected a non-empty list of fault names, got {faults!r}")
+    rules = []
+    for f in faults:
+        sec = d.get(f)
+        if not isinstance(sec, dict):
+            raise DetectorConfigError(f"{f}: settings missing (expected '{f}.C' etc.; run 'fdi calibrate')")
+        rules.append(FaultRule.from_dict(f, sec))
+    return rules

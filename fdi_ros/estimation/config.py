@@ -1,0 +1,201 @@
+"""Estimator configuration: every tuning value of the EKF parameter estimator, validated.
+
+An :class:`EKFConfig` is built from the ``ros__parameters`` of an estimator YAML (see
+``config/``) or from a plain dict. Validation happens here, once, and every error names the
+parameter and says what is wrong, so a node can refuse to start with a one-line message.
+
+Units and conventions (seed p. 483): ``Q1`` is the state noise *intensity* (the seed's
+``diag(...)/Δt`` values), ``Q2`` the parameter pseudonoise covariance *per sample* (1σ per
+step ≈ 0.2 × the largest fault), ``R`` the measurement covariance of ``[n_m, s_m/α]``,
+``P0`` the initial covariance of ``z = [x; θ]``, ``theta_decay`` the fraction by which each
+θ estimate shrinks per sample without driving terms (Fθ = ln(1 − d)/T).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..models import build_model, model_kinds
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, of the wrong type or out of range."""
+
+
+def _matrix(name: str, v, n: int, *, psd: bool = True, pd: bool = False) -> np.ndarray:
+    """Accept a scalar (× I), a diagonal list of n, or a full row-major list of n²."""
+    if isinstance(v, bool) or v is None:
+        raise ConfigError(f"{name}: expected a number, a list of {n} or of {n * n} numbers, got {v!r}")
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected numbers, got {v!r}") from None
+    if a.ndim == 0:
+        m = float(a) * np.eye(n)
+    elif a.ndim == 1 and a.size == n:
+        m = np.diag(a)
+    elif a.ndim == 1 and a.size == n * n:
+        m = a.reshape(n, n)
+    elif a.ndim == 2 and a.shape == (n, n):
+        m = a
+    else:
+        raise ConfigError(f"{name}: expected a scalar, {n} diagonal values or {n * n} row-major "
+                          f"values, got {a.size} values")
+    if not np.all(np.isfinite(m)):
+        raise ConfigError(f"{name}: values must be finite")
+    if not np.allclose(m, m.T, rtol=1e-12, atol=1e-15):
+        raise ConfigError(f"{name}: matrix must be symmetric")
+    if psd or pd:
+        ev = np.linalg.eigvalsh(m) if n else np.array([])
+        if pd and ev.size and ev.min() <= 0:
+            raise ConfigError(f"{name}: matrix must be positive definite (smallest eigenvalue {ev.min():.3g})")
+        if ev.size and ev.min() < -1e-12 * max(1.0, abs(ev).max()):
+            raise ConfigError(f"{name}: matrix must be positive semi-definite (smallest eigenvalue {ev.min():.3g})")
+    return m
+
+
+def _vector(name: str, v, n: int) -> np.ndarray:
+    if isinstance(v, bool):
+        raise ConfigError(f"{name}: expected numbers, got {v!r}")
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected numbers, got {v!r}") from None
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ConfigError(f"{name}: expected {n} values, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError(f"{name}: values must be finite")
+    return a
+
+
+@dataclass
+class EKFConfig:
+    """Validated tuning of one EKF parameter estimator (see module docstring for units)."""
+
+    preset: str
+    model: str
+    estimate: tuple            # θ names, a subset of the model's exogenous parameters
+    Q1: np.ndarray             # state noise intensity (nx × nx)
+    Q2: np.ndarray             # parameter pseudonoise covariance per sample (nθ × nθ)
+    R: np.ndarray              # measurement covariance (ny × ny)
+    P0: np.ndarray             # initial covariance of z = [x; θ]
+    x0: np.ndarray
+    theta0: np.ndarray
+    theta_decay: np.ndarray    # per-sample decay fraction of each θ (seed: 0.02, 0.01)
+    sample_time: float = 0.01  # nominal Δt [s]; sub-steps scale with the actual interval
+    integrator: str = "rk4"
+    substeps: int = 20
+    #: held speed-demand noise σ [rad/s] mapped through the exact ZOH input map (0 = off)
+    input_noise_std: float = 0.0
+    #: "euler": Qd = Q·Δt (seed eq. 6); "van_loan": exact for the linearised model
+    q_discretization: str = "euler"
+    #: physical parameters passed to the model factory (for the actuator: ActuatorParams)
+    plant: dict = field(default_factory=dict)
+    #: NIS divergence guard: mean NIS over ``guard_window`` samples above this → reset (0 = off)
+    guard_nis: float = 0.0
+    guard_window: int = 50
+
+    @property
+    def nx(self) -> int:
+        return self.Q1.shape[0]
+
+    @property
+    def ntheta(self) -> int:
+        return len(self.estimate)
+
+    # ------------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, d: dict) -> "EKFConfig":
+        d = _unflatten(dict(d))
+        known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
+                 "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
+                 "q_discretization", "plant", "guard_nis", "guard_window"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown estimator parameter(s) {unknown}")
+        model_kind = d.get("model")
+        kinds = [k for k in model_kinds() if k != "complex"]  # complex: simulation only
+        if model_kind not in kinds:
+            raise ConfigError(f"model: must be one of {kinds}, got {model_kind!r}")
+        plant = d.get("plant") or {}
+        if not isinstance(plant, dict):
+            raise ConfigError(f"plant: expected a map of physical parameters, got {plant!r}")
+        try:
+            model = build_model(model_kind, plant)
+        except (ValueError, TypeError) as e:
+            raise ConfigError(f"plant: {e}") from None
+        est = d.get("estimate", ["f_a", "f_s"])
+        if isinstance(est, str) or not all(isinstance(s, str) for s in est):
+            raise ConfigError(f"estimate: expected a list of names, got {est!r}")
+        bad = [s for s in est if s not in model.param_names]
+        if bad or len(set(est)) != len(est):
+            raise ConfigError(f"estimate: names must be distinct, from {list(model.param_names)}; got {list(est)}")
+        nx, nt, ny = model.nx, len(est), model.ny
+        for req in ("Q1", "Q2", "R", "P0"):
+            if req not in d:
+                raise ConfigError(f"{req}: missing (required)")
+        T = d.get("sample_time", getattr(getattr(model, "params", None), "T", None))
+        if isinstance(T, bool) or not isinstance(T, (int, float)) or not (T > 0 and np.isfinite(T)):
+            raise ConfigError(f"sample_time: must be a positive number, got {T!r}")
+        sub = d.get("substeps", 20)
+        if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
+            raise ConfigError(f"substeps: must be an integer >= 1, got {sub!r}")
+        integ = d.get("integrator", "rk4")
+        if integ not in ("rk4", "euler"):
+            raise ConfigError(f"integrator: must be 'rk4' or 'euler', got {integ!r}")
+        qd = d.get("q_discretization", "euler")
+        if qd not in ("euler", "van_loan"):
+            raise ConfigError(f"q_discretization: must be 'euler' or 'van_loan', got {qd!r}")
+        decay = _vector("theta_decay", d.get("theta_decay", 0.0), nt)
+        if np.any(decay < 0) or np.any(decay >= 1):
+            raise ConfigError(f"theta_decay: each value must be in [0, 1), got {decay.tolist()}")
+        ins = d.get("input_noise_std", 0.0)
+        if isinstance(ins, bool) or not isinstance(ins, (int, float)) or not (ins >= 0 and np.isfinite(ins)):
+            raise ConfigError(f"input_noise_std: must be a number >= 0, got {ins!r}")
+        gn = d.get("guard_nis", 0.0)
+        if isinstance(gn, bool) or not isinstance(gn, (int, float)) or not (gn >= 0):
+            raise ConfigError(f"guard_nis: must be a number >= 0, got {gn!r}")
+        gw = d.get("guard_window", 50)
+        if isinstance(gw, bool) or not isinstance(gw, int) or gw < 1:
+            raise ConfigError(f"guard_window: must be an integer >= 1, got {gw!r}")
+        return cls(
+            preset=str(d.get("preset", model_kind)),
+            model=model_kind,
+            estimate=tuple(est),
+            Q1=_matrix("Q1", d["Q1"], nx),
+            Q2=_matrix("Q2", d["Q2"], nt),
+            R=_matrix("R", d["R"], ny, pd=True),
+            P0=_matrix("P0", d["P0"], nx + nt, pd=True),
+            x0=_vector("x0", d.get("x0", 0.0), nx),
+            theta0=_vector("theta0", d.get("theta0", 0.0), nt),
+            theta_decay=decay,
+            sample_time=float(T),
+            integrator=integ,
+            substeps=int(sub),
+            input_noise_std=float(ins),
+            q_discretization=qd,
+            plant=dict(plant),
+            guard_nis=float(gn),
+            guard_window=int(gw),
+        )
+
+
+def _unflatten(d: dict) -> dict:
+    """ROS flattens nested YAML maps to dotted names (``plant.Kq``); accept both forms."""
+    out: dict = {}
+    for k, v in d.items():
+        if "." in k:
+            head, tail = k.split(".", 1)
+            out.setdefault(head, {})
+            if not isinstance(out[head], dict):
+                raise ConfigError(f"{head}: cannot be both a value and a map")
+            out[head][tail] = v
+        else:
+            if isinstance(v, dict) and isinstance(out.get(k), dict):
+                out[k].update(v)
+            else:
+                out[k] = v
+    return out

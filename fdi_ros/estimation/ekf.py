@@ -1,0 +1,239 @@
+"""Continuous–discrete EKF parameter estimator over any :class:`StateSpaceModel` (seed eq. 2–11).
+
+The state is augmented with the fault parameters to estimate, ``z = [x; θ]`` (eq. 2), where
+θ is a chosen subset of the model's exogenous parameters (the others are held at zero,
+e.g. the unknown load). Per measurement interval the filter
+
+1. integrates ``dz/dt = [f(x, u, θ); Fθ·θ]`` from t_k to t_{k+1} with the input u held
+   (eq. 2, step 2; RK4 or Euler with sub-steps scaled to the interval length),
+2. forms ``F = [[∂f/∂x, ∂f/∂θ], [0, Fθ]]`` at the prior estimate (eq. 4–5) and
+   ``Φ = e^{FΔt}`` (matrix exponential),
+3. propagates ``P⁻ = Φ P⁺ Φᵀ + Qd`` with ``Qd = blockdiag(Q1·Δt, Q2)`` (eq. 6; or the
+   Van Loan discretisation), plus optionally the held speed-demand noise mapped through the
+   exact zero-order-hold input map Γ (``Γ σ_d² Γᵀ``),
+4. forms the residual ``r = y − h(x⁻, θ⁻)`` (eq. 7), ``H = [Cx, Cθ]`` (eq. 8), the gain
+   ``K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹`` (eq. 9), ``z⁺ = z⁻ + K r`` (eq. 10) and the Joseph-form
+   ``P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ`` (eq. 11).
+
+It reports the innovation, its covariance S and the normalised innovation squared
+``NIS = rᵀ S⁻¹ r`` at every step. The class is ROS-free; the estimator node wraps it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..models import build_model
+from ..models.base import Integrator, StateSpaceModel
+from .config import EKFConfig
+
+
+class RejectedSample(ValueError):
+    """A sample the filter refuses (non-finite, wrong size, time not increasing)."""
+
+
+@dataclass
+class StepResult:
+    t: float
+    z: np.ndarray            # posterior [x; θ]
+    sigma: np.ndarray        # sqrt(diag P⁺)
+    innovation: np.ndarray   # r = y − ŷ⁻
+    S: np.ndarray            # innovation covariance H P⁻ Hᵀ + R
+    nis: float               # rᵀ S⁻¹ r
+    names: tuple             # names of z (states then θ)
+    output_names: tuple
+    reset: bool = False      # True when the filter was (re)initialised at this sample
+    guard_tripped: bool = False
+
+    def value(self, name: str) -> float:
+        return float(self.z[self.names.index(name)])
+
+    def std(self, name: str) -> float:
+        return float(self.sigma[self.names.index(name)])
+
+
+class ParameterEKF:
+    """EKF parameter estimator for one model and one :class:`EKFConfig`."""
+
+    def __init__(self, config: EKFConfig, model: StateSpaceModel | None = None):
+        self.config = config
+        self.model = model or build_model(config.model, config.plant)
+        m = self.model
+        self.nx = m.nx
+        self.theta_idx = np.array([m.param_names.index(n) for n in config.estimate], int)
+        self.nt = len(self.theta_idx)
+        self.n = self.nx + self.nt
+        self.names = tuple(m.state_names) + tuple(config.estimate)
+        self.output_names = tuple(m.output_names)
+        T = config.sample_time
+        self.T = T
+        # Fθ (continuous) from the per-sample decay fraction: e^{Fθ T} = 1 − d
+        self.Ftheta = np.log1p(-np.asarray(config.theta_decay, float)) / T
+        self.reset()
+
+    # ---------------------------------------------------------------- lifecycle
+    def reset(self) -> None:
+        c = self.config
+        self.z = np.concatenate([c.x0, c.theta0]).astype(float)
+        self.P = np.array(c.P0, float, copy=True)
+        self.t = None
+        self.u = None
+        self.steps = 0
+        self._nis_hist = []
+
+    @property
+    def initialized(self) -> bool:
+        return self.t is not None
+
+    # ---------------------------------------------------------------- model glue
+    def _p_full(self, theta: np.ndarray) -> np.ndarray:
+        p = np.zeros(self.model.np_)
+        p[self.theta_idx] = theta
+        return p
+
+    def _aug_f(self, z, u):
+        x, th = z[: self.nx], z[self.nx:]
+        dx = self.model.f(x, u, self._p_full(th))
+        return np.concatenate([dx, self.Ftheta * th])
+
+    # ---------------------------------------------------------------- steps
+    def predict(self, u: np.ndarray, dt: float) -> None:
+        """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
+        c = self.config
+        m = self.model
+        x, th = self.z[: self.nx], self.z[self.nx:]
+        p = self._p_full(th)
+        A, Bp, Bu = m.jacobians(x, u, p)
+        n, nx = self.n, self.nx
+        F = np.zeros((n, n))
+        F[:nx, :nx] = A
+        F[:nx, nx:] = Bp[:, self.theta_idx]
+        F[nx:, nx:] = np.diag(self.Ftheta)
+        Qc = np.zeros((n, n))
+        Qc[:nx, :nx] = c.Q1
+        # Q2 is a per-sample covariance: intensity Q2/T, contributes Q2·dt/T over dt
+        Qc[nx:, nx:] = c.Q2 / self.T
+        nu = Bu.shape[1]
+        if c.q_discretization == "van_loan" or c.input_noise_std > 0:
+            # one exponential gives Φ, the ZOH input map Γ and (Van Loan) the exact Qd
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n] = -F
+            M[:n, n:] = Qc
+            M[n:, n:] = F.T
+            E1 = expm(M * dt)
+            Phi = E1[n:2 * n, n:2 * n].T
+            if c.q_discretization == "van_loan":
+                Qd = Phi @ E1[:n, n:2 * n]
+            else:
+                Qd = Qc * dt
+            if c.input_noise_std > 0:
+                G = np.zeros((n + nu, n + nu))
+                G[:n, :n] = F
+                G[:n, n:] = np.vstack([Bu, np.zeros((self.nt, nu))])
+                Gamma = expm(G * dt)[:n, n:]
+                Qd = Qd + (c.input_noise_std ** 2) * (Gamma @ Gamma.T)
+        else:
+            Phi = expm(F * dt)
+            Qd = Qc * dt
+        steps = max(1, int(math.ceil(c.substeps * dt / self.T - 1e-9)))
+        integ = Integrator(c.integrator, steps)
+        self.z = integ(_Aug(self), self.z, np.asarray(u, float), None, dt)
+        P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (P + P.T)
+
+    def update(self, y: np.ndarray):
+        """Measurement update with the Joseph form (eq. 7–11); returns (r, S, NIS)."""
+        c = self.config
+        x, th = self.z[: self.nx], self.z[self.nx:]
+        p = self._p_full(th)
+        Cx, Cp = self.model.h_jacobians(x, p)
+        H = np.hstack([Cx, Cp[:, self.theta_idx]])
+        r = y - self.model.h(x, p)
+        PHt = self.P @ H.T
+        S = H @ PHt + c.R
+        S = 0.5 * (S + S.T)
+        K = np.linalg.solve(S, PHt.T).T
+        self.z = self.z + K @ r
+        IKH = np.eye(self.n) - K @ H
+        P = IKH @ self.P @ IKH.T + K @ c.R @ K.T
+        self.P = 0.5 * (P + P.T)
+        nis = float(r @ np.linalg.solve(S, r))
+        return r, S, nis
+
+    def step(self, t: float, y, u) -> StepResult:
+        """Process the measurement ``y`` at time ``t`` and store the command ``u`` applied
+        from ``t`` on. Predicts with the previous command over the interval, then updates.
+
+        Raises :class:`RejectedSample` (filter untouched) for non-finite or wrongly sized
+        data or a time that does not increase.
+        """
+        y = self._check("measurement", y, self.model.ny)
+        u = self._check("command", u, self.model.nu)
+        if not math.isfinite(t):
+            raise RejectedSample(f"time stamp {t!r} is not finite")
+        was_reset = False
+        if self.t is None:
+            was_reset = True
+        else:
+            dt = t - self.t
+            if not dt > 0:
+                raise RejectedSample(f"time stamp {t:.6f} s is not after the previous one ({self.t:.6f} s)")
+            self.predict(self.u, dt)
+        r, S, nis = self.update(y)
+        self.t = float(t)
+        self.u = u
+        self.steps += 1
+        tripped = self._guard(nis)
+        sigma = np.sqrt(np.maximum(np.diag(self.P), 0.0))
+        return StepResult(t=float(t), z=self.z.copy(), sigma=sigma, innovation=r, S=S, nis=nis,
+                          names=self.names, output_names=self.output_names, reset=was_reset,
+                          guard_tripped=tripped)
+
+    def _guard(self, nis: float) -> bool:
+        """Divergence guard: a window of NIS far above its χ² mean resets the filter."""
+        c = self.config
+        if c.guard_nis <= 0:
+            return False
+        h = self._nis_hist
+        h.append(nis)
+        if len(h) > c.guard_window:
+            del h[0]
+        if len(h) == c.guard_window and (sum(h) / len(h)) > c.guard_nis:
+            t, u = self.t, self.u
+            self.reset()
+            self.t, self.u = t, u
+            return True
+        return False
+
+    @staticmethod
+    def _check(what: str, v, n: int) -> np.ndarray:
+        try:
+            a = np.asarray(v, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RejectedSample(f"{what} is not numeric") from None
+        if a.size != n:
+            raise RejectedSample(f"{what} has {a.size} values, expected {n}")
+        if not np.all(np.isfinite(a)):
+            raise RejectedSample(f"{what} contains NaN or inf")
+        return a
+
+
+class _Aug(StateSpaceModel):
+    """The augmented dynamics [f(x,u,θ); Fθ θ] seen by the integrator."""
+
+    def __init__(self, ekf: ParameterEKF):
+        self._ekf = ekf
+
+    def f(self, z, u, p):
+        return self._ekf._aug_f(z, u)
+
+
+def run_offline(ekf: ParameterEKF, t, Y, U):
+    """Run the filter over arrays (K,), (K, ny), (K, nu); returns a list of StepResult."""
+    out = []
+    for k in range(len(t)):
+        out.append(ekf.step(float(t[k]), Y[k], U[k]))
+    return out

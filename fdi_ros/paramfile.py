@@ -1,0 +1,86 @@
+"""ROS parameter files without ROS: read ``node: ros__parameters: …`` YAML, find shipped files.
+
+The core tools (``fdi eval``, ``fdi calibrate``) read the same YAML files the nodes load
+with ``--params-file``. ``load_params(path, node)`` merges the ``/**`` wildcard section and
+the node's own section (the node's wins), as ROS does. ``config_path(name)`` and
+``bag_path(name)`` locate shipped files: the ament share directory, ``sys.prefix/share``
+(pip install) or the source tree (editable install).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+
+class ParamFileError(ValueError):
+    pass
+
+
+def load_params(path, node: str) -> dict:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ParamFileError(f"cannot read parameter file {path}: {e.strerror}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ParamFileError(f"parameter file {path} is not valid YAML: {e}") from None
+    if not isinstance(doc, dict):
+        raise ParamFileError(f"parameter file {path}: expected a map of node names")
+    out: dict = {}
+    found = False
+    for key in ("/**", node, "/" + node.lstrip("/")):
+        sec = doc.get(key)
+        if sec is None:
+            continue
+        if not isinstance(sec, dict) or not isinstance(sec.get("ros__parameters", {}), dict):
+            raise ParamFileError(f"parameter file {path}: section {key!r} needs a 'ros__parameters' map")
+        out.update(_flatten(sec.get("ros__parameters") or {}))
+        found = found or key != "/**"
+    if not found:
+        raise ParamFileError(f"parameter file {path} has no section for node {node!r} "
+                             f"(sections: {sorted(doc)})")
+    return out
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def _share_dirs():
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            yield Path(prefix) / "share" / "fdi_ros"
+    yield Path(sys.prefix) / "share" / "fdi_ros"
+    yield Path(__file__).resolve().parent.parent  # source tree (editable install)
+
+
+def _find(sub: str, name: str) -> Path:
+    p = Path(name)
+    if p.exists():
+        return p
+    for base in _share_dirs():
+        for cand in (base / sub / name, base / sub / (name + ".yaml")):
+            if cand.exists():
+                return cand
+    raise FileNotFoundError(f"no {sub[:-1] if sub.endswith('s') else sub} named {name!r} "
+                            f"(looked in {', '.join(str(b / sub) for b in _share_dirs())})")
+
+
+def config_path(name: str) -> Path:
+    return _find("config", name)
+
+
+def bag_path(name: str) -> Path:
+    return _find("bags", name)
