@@ -104,6 +104,8 @@ class ParameterEKF:
         """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
         c = self.config
         m = self.model
+        if hasattr(m, "discretize"):
+            return self._predict_discrete(u, dt)
         x, th = self.z[: self.nx], self.z[self.nx:]
         p = self._p_full(th)
         A, Bp, Bu = m.jacobians(x, u, p)
@@ -141,6 +143,48 @@ class ParameterEKF:
         steps = max(1, int(math.ceil(c.substeps * dt / self.T - 1e-9)))
         integ = Integrator(c.integrator, steps)
         self.z = integ(_Aug(self), self.z, np.asarray(u, float), None, dt)
+        P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (P + P.T)
+
+    def _predict_discrete(self, u: np.ndarray, dt: float) -> None:
+        """Prediction for models with an exact discretisation hook (the rotor): the model's
+        ``discretize(dt)`` returns an object with ``step(x, u, p)`` (x at t+dt) and
+        ``jacobians(x, u, p) -> (Φ, ∂x⁺/∂p, ∂x⁺/∂u)``. No integrator, no per-step exponential;
+        Qd is cached per dt: ``Q1·dt`` (euler) or the Van Loan integral of Q1 over the state
+        block (van_loan), and ``Q2·dt/T`` for θ (the x–θ coupling of the noise within one
+        step is neglected)."""
+        c = self.config
+        x, th = self.z[: self.nx], self.z[self.nx:]
+        p = self._p_full(th)
+        d = self.model.discretize(dt)
+        Ad, Bpd, _ = d.jacobians(x, u, p)
+        n, nx = self.n, self.nx
+        eth = np.exp(self.Ftheta * dt)
+        Phi = np.zeros((n, n))
+        Phi[:nx, :nx] = Ad
+        Phi[:nx, nx:] = Bpd[:, self.theta_idx]
+        Phi[nx:, nx:] = np.diag(eth)
+        cache = self.__dict__.setdefault("_qd_cache", {})
+        key = round(float(dt), 9)
+        Qd = cache.get(key)
+        if Qd is None:
+            Qd = np.zeros((n, n))
+            if c.q_discretization == "van_loan":
+                A = self.model.jacobians(x, u, p)[0]
+                Mv = np.zeros((2 * nx, 2 * nx))
+                Mv[:nx, :nx] = -A
+                Mv[:nx, nx:] = c.Q1
+                Mv[nx:, nx:] = A.T
+                E1 = expm(Mv * dt)
+                Qx = E1[nx:, nx:].T @ E1[:nx, nx:]
+                Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
+            else:
+                Qd[:nx, :nx] = c.Q1 * dt
+            Qd[nx:, nx:] = c.Q2 * dt / self.T
+            if len(cache) > 16:
+                cache.clear()
+            cache[key] = Qd
+        self.z = np.concatenate([d.step(x, u, p), eth * th])
         P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (P + P.T)
 

@@ -366,7 +366,8 @@ class RotorModel(StateSpaceModel):
     def discretize(self, dt: float, forcing: str = "exact") -> RotorDiscretization:
         """Exact discretisation over ``dt`` (cached per (dt, forcing)); see
         :class:`RotorDiscretization`. One (nx+2)² matrix exponential."""
-        key = (round(float(dt), 15), forcing)
+        dt = float(f"{float(dt):.9g}")   # stamps jitter in the last bits: one entry per real Δt
+        key = (dt, forcing)
         d = self._disc.get(key)
         if d is not None:
             return d
