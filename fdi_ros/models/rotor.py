@@ -363,9 +363,13 @@ class RotorModel(StateSpaceModel):
         return self.Cx, np.zeros((self.ny, 2))
 
     # ------------------------------------------------------------------ discretisation
-    def discretize(self, dt: float, forcing: str = "exact") -> RotorDiscretization:
+    #: default forcing of :meth:`discretize` ("exact": rotating force; "zoh": held)
+    forcing: str = "exact"
+
+    def discretize(self, dt: float, forcing: str | None = None) -> RotorDiscretization:
         """Exact discretisation over ``dt`` (cached per (dt, forcing)); see
         :class:`RotorDiscretization`. One (nx+2)² matrix exponential."""
+        forcing = self.forcing if forcing is None else forcing
         dt = float(f"{float(dt):.9g}")   # stamps jitter in the last bits: one entry per real Δt
         key = (dt, forcing)
         d = self._disc.get(key)
