@@ -46,6 +46,9 @@ setup(
     entry_points={
         "console_scripts": [
             "fdi = fdi_ros.cli:main",
+            "replay = fdi_ros.nodes.replay:main",
+            "estimator = fdi_ros.nodes.estimator:main",
+            "detector = fdi_ros.nodes.detector:main",
         ],
     },
 )

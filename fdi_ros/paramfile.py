@@ -33,7 +33,7 @@ def load_params(path, node: str) -> dict:
         raise ParamFileError(f"parameter file {path}: expected a map of node names")
     out: dict = {}
     found = False
-    for key in ("/**", node, "/" + node.lstrip("/")):
+    for key in ("/**", "/**/" + node.lstrip("/"), node, "/" + node.lstrip("/")):
         sec = doc.get(key)
         if sec is None:
             continue

@@ -1,0 +1,245 @@
+"""Shared plumbing of the fdi_ros nodes: start-up/shutdown, parameters, diagnostics, estimates.
+
+Everything here is a thin helper around rclpy so that the nodes stay adapters: ``run_node``
+initialises rclpy with the command-line arguments (``--ros-args`` pass through), turns
+configuration errors into one-line messages with exit code 2, and maps SIGINT
+(``KeyboardInterrupt``) and SIGTERM (``ExternalShutdownException``) to a clean exit 0.
+The estimate encoding (``encode_estimate``/``decode_estimate``) defines the
+``fdi/estimate`` topic: a ``diagnostic_msgs/DiagnosticArray`` with one status named
+``estimate`` whose KeyValues are ``<name>`` = mean, ``<name>.sigma`` = σ (``repr(float)``
+so values round-trip bit for bit), ``<output>.innovation``, ``<output>.innovation_sigma``,
+``S.<out_i>.<out_j>``, ``nis`` and ``reset``; see docs/NODES.md.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import yaml
+
+#: parameters every rclpy node has; never handed to the core configuration classes
+ROS_BUILTIN_PARAMS = {"use_sim_time", "start_type_description_service"}
+
+
+class StartupError(Exception):
+    """A node cannot start: bad parameter, missing file. The message is shown as is."""
+
+
+# ----------------------------------------------------------------------------- running
+def run_node(prog: str, args, build, spin=True) -> int:
+    """Initialise rclpy with ``args``, build the node with ``build(context)``, spin it.
+
+    ``build`` returns a node (spun until shutdown) or, when ``spin`` is False, an object
+    with ``run() -> int`` (the replay). Returns the process exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    argv = [prog] + list(sys.argv[1:] if args is None else args)
+    try:
+        rclpy.init(args=argv)
+    except Exception as e:  # e.g. an unparsable --params-file
+        print(f"{prog}: error: cannot initialise ROS: {_one_line(e)}", file=sys.stderr)
+        return 2
+    node = None
+    try:
+        try:
+            node = build()
+        except StartupError as e:
+            print(f"{prog}: error: {e}", file=sys.stderr)
+            return 2
+        except ValueError as e:  # rclpy refuses some parameter values while declaring them
+            print(f"{prog}: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        if not spin:
+            return int(node.run() or 0)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        ex.spin()
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+
+
+def _one_line(e: BaseException) -> str:
+    s = " ".join(str(e).split())
+    return s or type(e).__name__
+
+
+# ----------------------------------------------------------------------------- parameters
+def declare(node, name: str, default):
+    """Declare ``name`` (if an override did not already) with dynamic typing; return its value."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    if not node.has_parameter(name):
+        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+    return param_value(node, name, default)
+
+
+def param_value(node, name: str, default=None):
+    from rclpy.exceptions import ParameterUninitializedException
+
+    try:
+        v = node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return default
+    return plain(v) if v is not None else default
+
+
+def plain(v):
+    """ROS parameter value → plain Python (array.array → list)."""
+    if isinstance(v, (list, tuple)) or type(v).__name__ == "array":
+        return [plain(x) for x in v]
+    return v
+
+
+def all_params(node, exclude=()) -> dict:
+    """Every declared parameter except ROS built-ins and ``exclude``: flat dotted names."""
+    skip = set(exclude) | ROS_BUILTIN_PARAMS
+    out = {}
+    for name in node._parameters:  # rclpy has no public "list all declared" accessor
+        if name in skip or name.startswith("qos_overrides."):
+            continue
+        v = param_value(node, name)
+        if v is not None:
+            out[name] = v
+    return out
+
+
+def warn_unapplied_sections(node, argv) -> None:
+    """rcl applies a ``estimator:`` section only to a node in the root namespace; in a
+    namespace it silently ignores it. Warn so the user writes ``/**/estimator:``."""
+    ns = node.get_namespace()
+    if ns in ("", "/"):
+        return
+    files = []
+    argv = list(argv or [])
+    for i, a in enumerate(argv):
+        if a == "--params-file" and i + 1 < len(argv):
+            files.append(argv[i + 1])
+    for f in files:
+        try:
+            doc = yaml.safe_load(Path(f).read_text())
+        except Exception:
+            continue
+        if isinstance(doc, dict) and node.get_name() in doc:
+            node.get_logger().warning(
+                f"parameter file {f}: section '{node.get_name()}:' does not apply to "
+                f"{node.get_fully_qualified_name()} (rcl matches it only in the root namespace); "
+                f"write '/**/{node.get_name()}:' to apply it in every namespace")
+
+
+def load_preset(kind: str, preset: str, section: str) -> dict:
+    """Values of the shipped (or given) parameter file ``preset`` for node ``section``."""
+    from ..paramfile import ParamFileError, config_path, load_params
+
+    try:
+        path = config_path(preset)
+    except FileNotFoundError as e:
+        raise StartupError(f"{kind}: {e}") from None
+    try:
+        return load_params(path, section)
+    except ParamFileError as e:
+        raise StartupError(f"{kind}: {e}") from None
+
+
+# ----------------------------------------------------------------------------- time
+def stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_stamp(t_ns: int):
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+# ----------------------------------------------------------------------------- diagnostics
+def level_bytes(level: int) -> bytes:
+    """diagnostic_msgs levels are byte fields: a plain int is serialised as garbage."""
+    return bytes([int(level)])
+
+
+def level_int(level) -> int:
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
+def fnum(x) -> str:
+    """A float as a KeyValue string that parses back to the same float (nan/inf included)."""
+    return repr(float(x))
+
+
+def key_values(pairs):
+    from diagnostic_msgs.msg import KeyValue
+
+    return [KeyValue(key=str(k), value=v if isinstance(v, str) else fnum(v)) for k, v in pairs]
+
+
+def status_prefix(node) -> str:
+    """Status-name prefix: the node's fully qualified name without the leading slash, so
+    ``detector`` in the root namespace and ``left_arm/detector`` under ``/left_arm``: namespaced
+    sets of nodes share ``/diagnostics`` without their statuses colliding."""
+    return node.get_fully_qualified_name().lstrip("/")
+
+
+# ----------------------------------------------------------------------------- estimates
+ESTIMATE_STATUS = "estimate"
+
+
+def encode_estimate(stamp, result, hardware_id: str, message: str = ""):
+    """A :class:`~fdi_ros.estimation.ekf.StepResult` as a DiagnosticArray (see module doc)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    pairs = []
+    for name, m, s in zip(result.names, result.z, result.sigma):
+        pairs.append((name, m))
+        pairs.append((name + ".sigma", s))
+    outs = result.output_names
+    for i, o in enumerate(outs):
+        pairs.append((o + ".innovation", result.innovation[i]))
+        pairs.append((o + ".innovation_sigma", math.sqrt(max(float(result.S[i, i]), 0.0))))
+    for i, oi in enumerate(outs):
+        for j, oj in enumerate(outs):
+            pairs.append((f"S.{oi}.{oj}", result.S[i, j]))
+    pairs.append(("nis", result.nis))
+    pairs.append(("reset", "1" if result.reset else "0"))
+    pairs.append(("guard_tripped", "1" if result.guard_tripped else "0"))
+    st = DiagnosticStatus(level=DiagnosticStatus.OK, name=ESTIMATE_STATUS,
+                          hardware_id=hardware_id, message=message or "estimate",
+                          values=key_values(pairs))
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = [st]
+    return msg
+
+
+def decode_estimate(msg):
+    """DiagnosticArray → (stamp_ns, {name: (mean, σ)}, nis, reset) or None if not an estimate."""
+    for st in msg.status:
+        if st.name == ESTIMATE_STATUS or st.name.endswith(": " + ESTIMATE_STATUS):
+            break
+    else:
+        return None
+    vals = {kv.key: kv.value for kv in st.values}
+    est = {}
+    for k, v in vals.items():
+        if k.endswith(".sigma"):
+            base = k[: -len(".sigma")]
+            if base in vals:
+                est[base] = (_f(vals[base]), _f(v))
+    nis = _f(vals.get("nis", "nan"))
+    return stamp_ns(msg.header.stamp), est, nis, vals.get("reset") == "1"
+
+
+def _f(s: str) -> float:
+    try:
+        return float(s)
+    except (TypeError, ValueError):
+        return math.nan

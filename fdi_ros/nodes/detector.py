@@ -1,0 +1,174 @@
+"""The ``detector`` node: fault decisions (``Detector``) on the estimates, on ``/diagnostics``.
+
+Thresholds and decision-rule settings come from the detector YAML written by ``fdi
+calibrate`` (``faults: [actuator_current, position_sensor]``, ``<fault>.C``, ``.rule``, …;
+exactly what :meth:`Detector.from_dict` accepts; ``preset`` names a shipped file whose
+values are defaults) plus the node-level keys in ``NODE_PARAMS``. For every ``fdi/estimate``
+message it publishes one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` with
+``header.stamp`` = the estimate's stamp and one ``DiagnosticStatus`` per fault, named
+``"<node>: actuator current"`` / ``"<node>: position sensor"`` (``<node>`` is the fully
+qualified node name without the leading slash), ``hardware_id`` from the parameter, the
+level (OK / WARN approaching / ERROR detected) and numeric KeyValues ``estimate``, ``sigma``,
+``threshold``, ``statistic``, ``statistic_threshold``, ``level``, ``onset``. When no estimate
+arrived for ``stale_timeout`` seconds of the node clock, a timer publishes the statuses with
+level STALE. An estimate flagged ``reset`` (filter restarted) or a stamp going backwards
+resets the decision state.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from ._common import (StartupError, all_params, decode_estimate, declare, key_values,
+                      level_bytes, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+
+PROG = "detector"
+
+NODE_PARAMS = {
+    "estimate_topic": "fdi/estimate",
+    "diagnostics_topic": "/diagnostics",
+    "hardware_id": "industrial_actuator",
+    "stale_timeout": 1.0,
+    "stale_period": 1.0,
+    "qos_depth": 1000,
+}
+_KNOWN_TOP = {"preset", "faults"}
+
+
+def build_detector(params: dict, logger=None):
+    from ..detection.detector import FAULTS, Detector, DetectorConfigError
+    from ._common import load_preset
+
+    preset = params.get("preset", "")
+    merged = {}
+    if preset:
+        if not isinstance(preset, str):
+            raise StartupError(f"preset: expected the name of a detector file, got {preset!r}")
+        merged = load_preset(PROG, preset, "detector")
+    merged.update(params)
+    if not any(k == "faults" or "." in k for k in merged):
+        raise StartupError("no fault thresholds given: pass the detector file written by "
+                           "'fdi calibrate' with --params-file, or -p preset:=<detector file>")
+    try:
+        det = Detector.from_dict(merged)
+    except DetectorConfigError as e:
+        raise StartupError(f"invalid detector parameter: {e}") from None
+    faults = {r.fault for r in det.rules}
+    extra = sorted(k for k in merged if k.split(".", 1)[0] not in faults | _KNOWN_TOP | set(FAULTS))
+    if extra and logger is not None:
+        logger.warning(f"parameters not used by the detector: {extra}")
+    return det
+
+
+def _node_class():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    class DetectorNode(Node):
+        def __init__(self, argv=None):
+            super().__init__("detector", automatically_declare_parameters_from_overrides=True)
+            warn_unapplied_sections(self, argv)
+            p = {k: declare(self, k, v) for k, v in NODE_PARAMS.items()}
+            for k in ("estimate_topic", "diagnostics_topic", "hardware_id"):
+                if not isinstance(p[k], str) or not p[k]:
+                    raise StartupError(f"parameter '{k}': expected a non-empty string, got {p[k]!r}")
+            for k in ("stale_timeout", "stale_period"):
+                v = p[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
+                    raise StartupError(f"parameter '{k}': expected a number > 0 (seconds), got {v!r}")
+                p[k] = float(v)
+            v = p["qos_depth"]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
+            self.p = p
+            self.det = build_detector(all_params(self, exclude=NODE_PARAMS), self.get_logger())
+            self.prefix = status_prefix(self)
+            qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+            self.pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
+            self.create_subscription(DiagnosticArray, p["estimate_topic"], self.on_estimate, qos)
+            self.last_rx = self.get_clock().now()
+            self.last_stamp = None
+            self.last = {}          # fault -> last FaultStatus
+            self.stale = False
+            self.last_stale_pub = None
+            self.n = 0
+            self.create_timer(min(p["stale_timeout"] / 10, 0.1), self.on_timer)
+            self.get_logger().info(
+                "faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "
+                                      f"{r.C if r.rule == 'threshold' else r.h:g})" for r in self.det.rules)
+                + f"; {p['estimate_topic']} -> {p['diagnostics_topic']}")
+
+        def _name(self, label):
+            return f"{self.prefix}: {label}"
+
+        def on_estimate(self, msg):
+            dec = decode_estimate(msg)
+            if dec is None:
+                return
+            t_ns, est, nis, reset = dec
+            if reset or (self.last_stamp is not None and t_ns < self.last_stamp):
+                self.det.reset()
+            self.last_stamp = t_ns
+            self.last_rx = self.get_clock().now()
+            self.stale = False
+            self.n += 1
+            out = self.det.step(t_ns / 1e9, est, nis)
+            arr = DiagnosticArray()
+            arr.header.stamp = msg.header.stamp
+            arr.status = [self._status(s) for s in out]
+            for s in out:
+                self.last[s.fault] = s
+            self.pub.publish(arr)
+
+        def _status(self, s, level=None, message=None):
+            rule = next(r for r in self.det.rules if r.fault == s.fault)
+            lv = s.level if level is None else level
+            bound = s.threshold * s.sigma if rule.rule == "threshold" else s.threshold
+            pairs = [("estimate", s.estimate), ("sigma", s.sigma), ("threshold", bound),
+                     ("statistic", s.statistic), ("statistic_threshold", s.threshold),
+                     ("level", str(lv)), ("onset", s.onset if s.onset is not None else math.nan),
+                     ("param", s.param), ("rule", rule.rule)]
+            return DiagnosticStatus(level=level_bytes(lv), name=self._name(s.label),
+                                    hardware_id=self.p["hardware_id"],
+                                    message=s.message if message is None else message,
+                                    values=key_values(pairs))
+
+        def on_timer(self):
+            from ..detection.detector import STALE, FaultStatus
+
+            now = self.get_clock().now()
+            age = (now - self.last_rx).nanoseconds / 1e9
+            if age < self.p["stale_timeout"]:
+                return
+            if self.stale and self.last_stale_pub is not None and \
+                    (now - self.last_stale_pub).nanoseconds / 1e9 < self.p["stale_period"]:
+                return
+            if not self.stale:
+                self.get_logger().warning(f"no estimate for {age:.2f} s: statuses STALE")
+            self.stale = True
+            self.last_stale_pub = now
+            text = (f"no estimate received for {age:.1f} s" if self.n else "no estimate received yet")
+            sts = []
+            for r in self.det.rules:
+                s = self.last.get(r.fault) or FaultStatus(r.fault, r.label, r.param, STALE, False,
+                                                          math.nan, math.nan, math.nan,
+                                                          r.C if r.rule == "threshold" else r.h,
+                                                          None, text, math.nan)
+                sts.append(self._status(s, level=STALE, message=text))
+            arr = DiagnosticArray()
+            arr.header.stamp = now.to_msg()
+            arr.status = sts
+            self.pub.publish(arr)
+
+    return DetectorNode
+
+
+def main(args=None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    return run_node(PROG, argv, lambda: _node_class()(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,313 @@
+"""The ``estimator`` node: the EKF parameter estimator (``ParameterEKF``) behind ROS topics.
+
+Parameters are the ``ros__parameters`` of an estimator YAML (``config/ekf_*.yaml``, passed
+to :meth:`EKFConfig.from_dict` and validated at start-up; the shipped file named by
+``preset`` supplies defaults for keys not given) plus the node-level keys in
+``NODE_PARAMS``. It subscribes ``actuator/joint_states`` and ``actuator/speed_command``
+(relative names) and pairs each measurement with the command of the same or latest earlier
+stamp: a measurement waits in a queue until a command stamped at or after it has arrived
+(the two topics are separate DDS streams, so the command of the same stamp may arrive just
+after the measurement), or, if the command stream falls silent for ``pairing_timeout``
+seconds (steady clock), it is paired with the latest earlier command ("held", counted and
+warned). Each accepted measurement yields one ``fdi/estimate`` message stamped with the
+measurement stamp (encoding in ``_common``). Repeated and slightly out-of-order stamps are
+dropped and counted; a jump back by more than ``time_jump_threshold`` (a looped bag) resets
+the filter; NaN or wrongly sized data is rejected and counted. Its own status goes to
+``/diagnostics``; ``~/reset`` (std_srvs/Trigger) restarts the filter.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import sys
+import time
+from collections import deque
+
+from ._common import (StartupError, all_params, declare, encode_estimate, key_values,
+                      run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+
+PROG = "estimator"
+
+#: node-level parameters (everything else goes to EKFConfig.from_dict)
+NODE_PARAMS = {
+    "measurement_topic": "actuator/joint_states",
+    "command_topic": "actuator/speed_command",
+    "estimate_topic": "fdi/estimate",
+    "diagnostics_topic": "/diagnostics",
+    "hardware_id": "industrial_actuator",
+    "qos_depth": 1000,
+    "pairing_timeout": 0.1,
+    "time_jump_threshold": 0.5,
+    "diagnostics_period": 1.0,
+    "stats_window": 100,
+}
+DEFAULT_PRESET = "ekf_nl"
+
+
+def build_config(params: dict):
+    """EKFConfig from the node's parameters, the preset file's values as defaults."""
+    from ..estimation.config import ConfigError, EKFConfig
+    from ..paramfile import config_path
+    from ._common import load_preset
+
+    preset = params.get("preset", DEFAULT_PRESET)
+    if not isinstance(preset, str) or not preset:
+        raise StartupError(f"preset: expected a preset name such as 'ekf_nl', got {preset!r}")
+    try:
+        config_path(preset)
+        have_file = True
+    except FileNotFoundError:
+        have_file = False
+    if have_file:
+        merged = load_preset(PROG, preset, "estimator")
+    elif set(params) <= {"preset"}:
+        raise StartupError(f"preset: no parameter file for preset {preset!r}; give one with "
+                           f"--params-file or -p preset:=<name of a file in config/>")
+    else:
+        merged = {}
+    merged.update(params)
+    merged["preset"] = preset
+    try:
+        return EKFConfig.from_dict(merged)
+    except ConfigError as e:
+        raise StartupError(f"invalid estimator parameter: {e}") from None
+
+
+def _node_class():
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    class Estimator(Node):
+        def __init__(self, argv=None):
+            super().__init__("estimator", automatically_declare_parameters_from_overrides=True)
+            warn_unapplied_sections(self, argv)
+            p = {k: declare(self, k, v) for k, v in NODE_PARAMS.items()}
+            self._check_node_params(p)
+            self.p = p
+            core = all_params(self, exclude=NODE_PARAMS)
+            self.config = build_config(core)
+            from ..estimation.ekf import ParameterEKF
+            self.ekf = ParameterEKF(self.config)
+            # the actuator's second output is the position divided by the sensor scale α
+            self.alpha = float(getattr(getattr(self.ekf.model, "params", None), "alpha", 1.0))
+            self._init_state()
+            qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+            from diagnostic_msgs.msg import DiagnosticArray
+            from sensor_msgs.msg import JointState
+            from std_srvs.srv import Trigger
+            self.pub = self.create_publisher(DiagnosticArray, p["estimate_topic"], qos)
+            self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], 10)
+            self.create_subscription(JointState, p["measurement_topic"], self.on_measurement, qos)
+            self.create_subscription(JointState, p["command_topic"], self.on_command, qos)
+            self.create_service(Trigger, "~/reset", self.on_reset)
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
+            self.create_timer(p["diagnostics_period"], self.publish_status, clock=steady)
+            self.get_logger().info(
+                f"preset {self.config.preset} (model {self.config.model}, estimating "
+                f"{list(self.config.estimate)}); {p['measurement_topic']} + {p['command_topic']} "
+                f"-> {p['estimate_topic']}")
+
+        @staticmethod
+        def _check_node_params(p):
+            for k in ("measurement_topic", "command_topic", "estimate_topic", "diagnostics_topic",
+                      "hardware_id"):
+                if not isinstance(p[k], str) or not p[k]:
+                    raise StartupError(f"parameter '{k}': expected a non-empty string, got {p[k]!r}")
+            for k in ("qos_depth", "stats_window"):
+                v = p[k]
+                if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                    raise StartupError(f"parameter '{k}': expected an integer >= 1, got {v!r}")
+            for k in ("pairing_timeout", "time_jump_threshold", "diagnostics_period"):
+                v = p[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
+                    raise StartupError(f"parameter '{k}': expected a number > 0, got {v!r}")
+                p[k] = float(v)
+
+        def _init_state(self):
+            self.pending = deque()       # (t_ns, stamp, y, steady arrival)
+            self.cmd_t: list = []        # command stamps (ns), increasing
+            self.cmd_v: list = []
+            self.last_cmd_arrival = None
+            self.last_meas_ns = None     # latest accepted measurement stamp
+            self.epoch_ns = None         # filter time origin (first measurement after a reset)
+            self.counts = dict(measurements=0, processed=0, rejected=0, out_of_order=0,
+                               duplicates=0, time_jump_resets=0, service_resets=0,
+                               guard_trips=0, commands_held=0, no_command=0)
+            self._reported = dict(self.counts)
+            w = self.p["stats_window"]
+            self.stamps = deque(maxlen=w)
+            self.compute = deque(maxlen=w)
+            self.nis = deque(maxlen=w)
+            self.compute_max = 0.0
+            self._warned = {}
+
+        def _warn(self, key, text, period=2.0):
+            now = time.monotonic()
+            if now - self._warned.get(key, -1e9) >= period:
+                self._warned[key] = now
+                self.get_logger().warning(text)
+
+        # ------------------------------------------------------------ callbacks
+        def on_measurement(self, msg):
+            from ..bagio.actuator_bag import _measurement
+
+            t_ns = stamp_ns(msg.header.stamp)
+            c = self.counts
+            c["measurements"] += 1
+            last = self.last_meas_ns
+            if last is not None and t_ns <= last:
+                if t_ns == last:
+                    c["duplicates"] += 1
+                    self._warn("dup", f"dropped a measurement with a repeated stamp {t_ns / 1e9:.6f} s")
+                    return
+                if (last - t_ns) / 1e9 <= self.p["time_jump_threshold"]:
+                    c["out_of_order"] += 1
+                    self._warn("ooo", f"dropped an out-of-order measurement ({t_ns / 1e9:.6f} s "
+                                      f"after {last / 1e9:.6f} s)")
+                    return
+                c["time_jump_resets"] += 1
+                self.get_logger().warning(f"time jumped back from {last / 1e9:.3f} s to "
+                                          f"{t_ns / 1e9:.3f} s (looped bag?): filter reset")
+                self._reset_filter()
+                # commands stamped after the jump target belong to the old timeline
+                k = bisect.bisect_right(self.cmd_t, t_ns)
+                del self.cmd_t[k:], self.cmd_v[k:]
+            self.last_meas_ns = t_ns
+            if self.epoch_ns is None:   # as read_actuator_bag: time from the first measurement
+                self.epoch_ns = t_ns
+            n_m, s_m = _measurement(msg)
+            self.pending.append((t_ns, msg.header.stamp, (n_m, s_m / self.alpha), time.monotonic()))
+            self._drain()
+
+        def on_command(self, msg):
+            from ..bagio.actuator_bag import _command
+
+            t_ns = stamp_ns(msg.header.stamp)
+            k = bisect.bisect_left(self.cmd_t, t_ns)   # a repeat or a loop replaces the tail
+            del self.cmd_t[k:], self.cmd_v[k:]
+            self.cmd_t.append(t_ns)
+            self.cmd_v.append(_command(msg))
+            if len(self.cmd_t) > 4 * self.p["qos_depth"]:
+                del self.cmd_t[: 2 * self.p["qos_depth"]], self.cmd_v[: 2 * self.p["qos_depth"]]
+            self.last_cmd_arrival = time.monotonic()
+            self._drain()
+
+        def on_pairing_timer(self):
+            if self.pending:
+                self._drain(check_timeout=True)
+
+        def on_reset(self, request, response):
+            self.counts["service_resets"] += 1
+            self._reset_filter()
+            self.last_meas_ns = None
+            self.get_logger().info("filter reset by service call")
+            response.success = True
+            response.message = "filter reset; it restarts at the next measurement"
+            return response
+
+        def _reset_filter(self):
+            self.ekf.reset()
+            self.epoch_ns = None
+            self.pending.clear()
+
+        # ------------------------------------------------------------ processing
+        def _drain(self, check_timeout=False):
+            now = time.monotonic()
+            to = self.p["pairing_timeout"]
+            while self.pending:
+                t_ns, stamp, y, arrived = self.pending[0]
+                if self.cmd_t and self.cmd_t[-1] >= t_ns:
+                    held = False
+                elif check_timeout and now - arrived >= to and (
+                        self.last_cmd_arrival is None or now - self.last_cmd_arrival >= to):
+                    held = True
+                elif len(self.pending) > self.p["qos_depth"]:
+                    held = True
+                else:
+                    return
+                self.pending.popleft()
+                self._process(t_ns, stamp, y, held)
+
+        def _process(self, t_ns, stamp, y, held):
+            from ..estimation.ekf import RejectedSample
+
+            c = self.counts
+            k = bisect.bisect_right(self.cmd_t, t_ns) - 1
+            if k < 0:
+                c["no_command"] += 1
+                self._warn("nocmd", f"no speed command at or before {t_ns / 1e9:.6f} s on "
+                                    f"{self.p['command_topic']}: measurement not used")
+                return
+            if held:
+                c["commands_held"] += 1
+                self._warn("held", f"no speed command arrived for the measurement at "
+                                   f"{t_ns / 1e9:.6f} s: holding the one of {self.cmd_t[k] / 1e9:.6f} s")
+            t = (t_ns - self.epoch_ns) / 1e9
+            t0 = time.perf_counter()
+            try:
+                r = self.ekf.step(t, y, [self.cmd_v[k]])
+            except RejectedSample as e:
+                c["rejected"] += 1
+                self._warn("rej", f"rejected the measurement at {t_ns / 1e9:.6f} s: {e}")
+                return
+            dt = time.perf_counter() - t0
+            self.compute.append(dt)
+            self.compute_max = max(self.compute_max, dt)
+            self.stamps.append(t_ns)
+            self.nis.append(r.nis)
+            c["processed"] += 1
+            if r.guard_tripped:
+                c["guard_trips"] += 1
+                self._warn("guard", "NIS divergence guard tripped: filter re-initialised")
+            self.pub.publish(encode_estimate(stamp, r, self.p["hardware_id"]))
+
+        # ------------------------------------------------------------ diagnostics
+        def publish_status(self):
+            from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+            c = self.counts
+            new = {k: c[k] - self._reported[k] for k in c}
+            self._reported = dict(c)
+            rate = math.nan
+            if len(self.stamps) >= 2 and self.stamps[-1] > self.stamps[0]:
+                rate = (len(self.stamps) - 1) / ((self.stamps[-1] - self.stamps[0]) / 1e9)
+            nis_mean = sum(self.nis) / len(self.nis) if self.nis else math.nan
+            comp = sum(self.compute) / len(self.compute) if self.compute else math.nan
+            problems = [k for k in ("rejected", "out_of_order", "duplicates", "commands_held",
+                                    "no_command", "guard_trips") if new[k]]
+            if problems:
+                level = DiagnosticStatus.WARN
+                msg = "since last report: " + ", ".join(f"{new[k]} {k.replace('_', ' ')}" for k in problems)
+            elif c["processed"] == 0:
+                level, msg = DiagnosticStatus.OK, "waiting for measurements"
+            else:
+                level = DiagnosticStatus.OK
+                msg = f"filtering at {rate:.1f} Hz (stamps), mean NIS {nis_mean:.2f}"
+            pairs = [("preset", self.config.preset), ("model", self.config.model)]
+            pairs += [(k, str(v)) for k, v in c.items()]
+            pairs += [("pending", str(len(self.pending))), ("update_rate", rate),
+                      ("nis_mean", nis_mean), ("nis_last", self.nis[-1] if self.nis else math.nan),
+                      ("compute_ms_mean", comp * 1e3), ("compute_ms_max", self.compute_max * 1e3),
+                      ("estimate_subscribers", str(self.pub.get_subscription_count())),
+                      ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan)]
+            st = DiagnosticStatus(level=level, name=f"{status_prefix(self)}: filter",
+                                  hardware_id=self.p["hardware_id"], message=msg,
+                                  values=key_values(pairs))
+            arr = DiagnosticArray()
+            arr.header.stamp = self.get_clock().now().to_msg()
+            arr.status = [st]
+            self.diag_pub.publish(arr)
+
+    return Estimator
+
+
+def main(args=None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    return run_node(PROG, argv, lambda: _node_class()(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,234 @@
+"""The ``replay`` node: publish a rosbag2 (MCAP or sqlite3) at its recorded times.
+
+Each message is published unchanged (its raw CDR bytes, so header stamps are the bag's) at
+``start + (t_bag − t_first)/rate`` on a steady clock, on the topic name made relative (the
+leading ``/`` stripped) so ``-r __ns:=/left_arm`` moves everything into a namespace.
+Optional ``/clock`` (``rosgraph_msgs/Clock``) from bag time drives ``use_sim_time`` nodes.
+Parameters: ``bag``, ``rate``, ``start_offset``, ``loop``, ``topics``, ``publish_clock``,
+``qos_depth``, ``wait_for_subscribers``/``wait_topics``/``wait_timeout`` (hold the first
+message until the consumers are matched), ``progress_period``. Exits 0 at the end of the
+bag (unless looping); a missing/corrupt bag or an unpublishable type is a one-line error
+and exit code 2.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import time
+from pathlib import Path
+
+from ._common import StartupError, declare, run_node
+
+PROG = "replay"
+
+
+def _msg_class(msgtype: str):
+    """``sensor_msgs/msg/JointState`` → the rclpy message class, or None."""
+    parts = msgtype.split("/")
+    if len(parts) != 3:
+        return None
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError):
+        return None
+
+
+def _open_bag(path: Path):
+    from rosbags.highlevel import AnyReader
+
+    if not str(path):
+        raise StartupError("parameter 'bag' is empty: give a bag directory or file, "
+                           "e.g. -p bag:=bags/set4")
+    if not path.exists():
+        raise StartupError(f"bag {path} does not exist")
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as e:  # rosbags raises many unrelated types for corrupt input
+        raise StartupError(f"cannot open bag {path}: {' '.join(str(e).split()) or type(e).__name__}") from None
+    return reader
+
+
+class Replay:
+    def __init__(self):
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+
+        self.node = node = Node("replay")
+        bag = str(declare(node, "bag", ""))
+        self.rate = declare(node, "rate", 1.0)
+        self.start_offset = declare(node, "start_offset", 0.0)
+        self.loop = declare(node, "loop", False)
+        topics = declare(node, "topics", [""])
+        self.publish_clock = declare(node, "publish_clock", False)
+        depth = declare(node, "qos_depth", 1000)
+        self.wait_n = declare(node, "wait_for_subscribers", 0)
+        wait_topics = declare(node, "wait_topics", ["actuator/joint_states", "actuator/speed_command"])
+        self.wait_timeout = declare(node, "wait_timeout", 30.0)
+        self.progress_period = declare(node, "progress_period", 1.0)
+        self._check_params(depth)
+        if isinstance(topics, str):
+            topics = [topics]
+        self.topics = {t.lstrip("/") for t in (topics or []) if t}
+
+        try:
+            bag = str(Path(bag))  # bag names of shipped sets ('set4') resolve too
+            if bag and not Path(bag).exists():
+                from ..paramfile import bag_path
+                try:
+                    bag = str(bag_path(bag))
+                except FileNotFoundError:
+                    pass
+        except Exception:
+            pass
+        self.bag = Path(bag)
+        self.reader = _open_bag(self.bag)
+        qos = QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
+        self.conns = []
+        self.pubs = {}
+        unknown_filter = set(self.topics)
+        for c in self.reader.connections:
+            rel = c.topic.lstrip("/")
+            unknown_filter.discard(rel)
+            if self.topics and rel not in self.topics:
+                continue
+            cls = _msg_class(c.msgtype)
+            if cls is None:
+                self.reader.close()
+                raise StartupError(f"bag {self.bag}: topic {c.topic} has type {c.msgtype}, which this "
+                                   f"ROS installation cannot publish (exclude it with -p topics:=[...])")
+            self.conns.append(c)
+            if rel not in self.pubs:
+                self.pubs[rel] = node.create_publisher(cls, rel, qos)
+        if unknown_filter:
+            node.get_logger().warning(f"topics not in the bag: {sorted(unknown_filter)}")
+        if not self.conns:
+            self.reader.close()
+            raise StartupError(f"bag {self.bag}: no topics to replay (filter {sorted(self.topics)})")
+        self.clock_pub = None
+        if self.publish_clock:
+            from rosgraph_msgs.msg import Clock
+            self.clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+        self.wait_topics = [t.lstrip("/") for t in wait_topics if t and t.lstrip("/") in self.pubs]
+        self.total = sum(c.msgcount for c in self.conns)
+
+    def _check_params(self, depth):
+        def num(name, v, lo, strict=True):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or (v <= lo if strict else v < lo):
+                raise StartupError(f"parameter '{name}': must be a number {'>' if strict else '>='} {lo}, got {v!r}")
+            return float(v)
+        self.rate = num("rate", self.rate, 0.0)
+        self.start_offset = num("start_offset", self.start_offset, 0.0, strict=False)
+        self.wait_timeout = num("wait_timeout", self.wait_timeout, 0.0)
+        self.progress_period = num("progress_period", self.progress_period, 0.0, strict=False)
+        for name, v in (("loop", self.loop), ("publish_clock", self.publish_clock)):
+            if not isinstance(v, bool):
+                raise StartupError(f"parameter '{name}': must be true or false, got {v!r}")
+        for name, v in (("qos_depth", depth), ("wait_for_subscribers", self.wait_n)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "qos_depth" else 0):
+                raise StartupError(f"parameter '{name}': must be an integer >= "
+                                   f"{1 if name == 'qos_depth' else 0}, got {v!r}")
+
+    # ------------------------------------------------------------------ running
+    def destroy_node(self):
+        try:
+            self.reader.close()
+        finally:
+            self.node.destroy_node()
+
+    def _ok(self) -> bool:
+        return self.node.context.ok()
+
+    def _sleep_until(self, target: float) -> bool:
+        while True:
+            now = time.monotonic()
+            if now >= target:
+                return True
+            if not self._ok():
+                return False
+            time.sleep(min(target - now, 0.05))
+
+    def _wait_for_subscribers(self) -> bool:
+        if self.wait_n <= 0 or not self.wait_topics:
+            return True
+        log = self.node.get_logger()
+        log.info(f"waiting for {self.wait_n} subscriber(s) on {self.wait_topics}")
+        deadline = time.monotonic() + self.wait_timeout
+        while self._ok():
+            counts = {t: self.pubs[t].get_subscription_count() for t in self.wait_topics}
+            if all(n >= self.wait_n for n in counts.values()):
+                return True
+            if time.monotonic() > deadline:
+                print(f"{PROG}: error: timed out after {self.wait_timeout:g} s waiting for "
+                      f"{self.wait_n} subscriber(s); matched: {counts}", file=sys.stderr)
+                return False
+            time.sleep(0.01)
+        return False
+
+    def run(self) -> int:
+        from rosgraph_msgs.msg import Clock
+        from ._common import ns_stamp
+
+        log = self.node.get_logger()
+        if not self._wait_for_subscribers():
+            return 3 if self._ok() else 0
+        start_ns = self.reader.start_time + int(round(self.start_offset * 1e9))
+        duration = max(self.reader.end_time - start_ns, 0) / 1e9
+        log.info(f"replaying {self.bag} ({self.total} messages, {duration:.3f} s) at {self.rate:g}x"
+                 f"{' in a loop' if self.loop else ''}")
+        it = 0
+        sent = 0
+        t_run0 = time.monotonic()
+        while self._ok():
+            it += 1
+            wall0 = None
+            first_ns = None
+            last_progress = time.monotonic()
+            try:
+                for conn, t_ns, raw in self.reader.messages(connections=self.conns):
+                    if t_ns < start_ns:
+                        continue
+                    if wall0 is None:
+                        wall0, first_ns = time.monotonic(), t_ns
+                    if not self._sleep_until(wall0 + (t_ns - first_ns) / 1e9 / self.rate):
+                        return 0
+                    if self.clock_pub is not None:
+                        self.clock_pub.publish(Clock(clock=ns_stamp(t_ns)))
+                    self.pubs[conn.topic.lstrip("/")].publish(bytes(raw))
+                    sent += 1
+                    now = time.monotonic()
+                    if self.progress_period > 0 and now - last_progress >= self.progress_period:
+                        last_progress = now
+                        log.info(f"bag time {(t_ns - start_ns) / 1e9:.2f}/{duration:.2f} s, "
+                                 f"{sent} messages published")
+            except Exception as e:  # corrupt chunk / truncated file
+                print(f"{PROG}: error: bag {self.bag} is corrupt or truncated: "
+                      f"{' '.join(str(e).split()) or type(e).__name__}", file=sys.stderr)
+                return 2
+            if wall0 is None:
+                print(f"{PROG}: error: no messages after start_offset {self.start_offset:g} s", file=sys.stderr)
+                return 2
+            if not self.loop:
+                break
+            log.info(f"loop {it} done, restarting")
+        elapsed = time.monotonic() - t_run0
+        for p in list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else []):
+            try:
+                from rclpy.duration import Duration
+                p.wait_for_all_acked(Duration(seconds=5))
+            except Exception:
+                pass
+        log.info(f"replay finished: {sent} messages in {elapsed:.3f} s "
+                 f"({duration / elapsed if elapsed > 0 else float('inf'):.1f}x real time)")
+        return 0
+
+
+def main(args=None) -> int:
+    return run_node(PROG, args, Replay, spin=False)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
