@@ -9,6 +9,12 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   holds while the statistic stays above ``h`` (a change detector that answers the seed's
   call for "more sophisticated decision logic": it accumulates small persistent evidence
   and ignores single-sample excursions).
+- ``rebase`` (NIS-aware change detection): alarm while ``|θ̂_i − b_i| > C_i·σ_i`` where the
+  baseline b_i follows θ̂_i slowly (time constant ``tau``; frozen while an alarm is raised)
+  and is re-set to θ̂_i for ``hold`` samples whenever the NIS exceeds ``nis_gate``. A change
+  the estimator's fault model could not explain (an unmodelled load step, a reference step
+  into saturation: NIS far above its χ² band) is absorbed into the baseline instead of
+  raising an alarm; a fault that the model explains (moderate NIS) is not.
 - every rule can add persistence: ``on_count`` consecutive exceedances to raise the alarm
   and ``off_count`` consecutive non-exceedances to clear it;
 - ``nis_gate`` (optional): a sample whose NIS is above the gate (the model could not
@@ -42,7 +48,7 @@ class FaultRule:
     param: str                 # estimated parameter, e.g. f_a
     label: str                 # human name, e.g. "actuator current"
     unit: str = ""
-    rule: str = "threshold"    # threshold | cusum
+    rule: str = "threshold"    # threshold | cusum | rebase
     C: float = 5.0             # threshold multiplier (threshold rule)
     k: float = 0.5             # CUSUM drift (in σ)
     h: float = 10.0            # CUSUM decision level
@@ -50,13 +56,16 @@ class FaultRule:
     off_count: int = 1
     warn_fraction: float = 0.8
     nis_gate: float = 0.0      # 0 = off
+    hold: int = 3              # rebase: samples re-based after a NIS spike
+    tau: float = 0.0           # rebase: baseline time constant [s] (0 = frozen)
+    warmup: float = 0.1        # no alarm within this many seconds of the first estimate
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
         default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
         d = dict(d)
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
-                 "warn_fraction", "nis_gate"}
+                 "warn_fraction", "nis_gate", "hold", "tau", "warmup"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -64,9 +73,9 @@ class FaultRule:
         if not isinstance(param, str) or not param:
             raise DetectorConfigError(f"{fault}.param: the estimated parameter name is missing")
         rule = d.get("rule", "threshold")
-        if rule not in ("threshold", "cusum"):
-            raise DetectorConfigError(f"{fault}.rule: must be 'threshold' or 'cusum', got {rule!r}")
-        if rule == "threshold" and "C" not in d:
+        if rule not in ("threshold", "cusum", "rebase"):
+            raise DetectorConfigError(f"{fault}.rule: must be 'threshold', 'cusum' or 'rebase', got {rule!r}")
+        if rule in ("threshold", "rebase") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, lo, default_v, integer=False):
@@ -81,7 +90,9 @@ class FaultRule:
                    unit=str(d.get("unit", default[2])), rule=rule,
                    C=num("C", 0.0, 5.0), k=num("k", 0.0, 0.5), h=num("h", 0.0, 10.0),
                    on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
-                   warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0))
+                   warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
+                   hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
+                   warmup=num("warmup", 0.0, 0.1))
 
 
 @dataclass
@@ -108,6 +119,10 @@ class _State:
     onset: float | None = None
     g_pos: float = 0.0
     g_neg: float = 0.0
+    base: float = 0.0
+    hold_left: int = 0
+    t_last: float | None = None
+    t_first: float | None = None
 
 
 class Detector:
@@ -138,14 +153,29 @@ class Detector:
                                        f"no valid estimate of {r.param}", t))
                 continue
             z = mean / sigma
-            if r.rule == "threshold":
+            spike = r.nis_gate > 0 and nis is not None and nis > r.nis_gate
+            if r.rule == "rebase":
+                if spike:
+                    st.hold_left = r.hold
+                if not st.active:
+                    if st.hold_left > 0:
+                        st.base = mean
+                    elif r.tau > 0 and st.t_last is not None:
+                        a = min(1.0, max(0.0, t - st.t_last) / r.tau)
+                        st.base += a * (mean - st.base)
+                st.hold_left = max(0, st.hold_left - 1)
+                st.t_last = t
+                stat, thr = abs(mean - st.base) / sigma, r.C
+            elif r.rule == "threshold":
                 stat, thr = abs(z), r.C
             else:
                 st.g_pos = max(0.0, st.g_pos + z - r.k)
                 st.g_neg = max(0.0, st.g_neg - z - r.k)
                 stat, thr = max(st.g_pos, st.g_neg), r.h
-            exceed = stat > thr
-            gated = r.nis_gate > 0 and nis is not None and nis > r.nis_gate
+            if st.t_first is None:
+                st.t_first = t
+            exceed = stat > thr and (t - st.t_first) >= r.warmup
+            gated = spike and r.rule != "rebase"
             if exceed and not (gated and not st.active):
                 st.on_run += 1
                 st.off_run = 0

@@ -97,6 +97,9 @@ class EKFConfig:
     #: NIS divergence guard: mean NIS over ``guard_window`` samples above this → reset (0 = off)
     guard_nis: float = 0.0
     guard_window: int = 50
+    #: bounds on θ (estimate projection after each update, e.g. a passive load Q_l >= 0)
+    theta_min: np.ndarray | None = None
+    theta_max: np.ndarray | None = None
 
     @property
     def nx(self) -> int:
@@ -112,7 +115,7 @@ class EKFConfig:
         d = _unflatten(dict(d))
         known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
                  "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
-                 "q_discretization", "plant", "guard_nis", "guard_window"}
+                 "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown estimator parameter(s) {unknown}")
@@ -161,7 +164,24 @@ class EKFConfig:
         gw = d.get("guard_window", 50)
         if isinstance(gw, bool) or not isinstance(gw, int) or gw < 1:
             raise ConfigError(f"guard_window: must be an integer >= 1, got {gw!r}")
+        bounds = {}
+        for key, default in (("theta_min", -np.inf), ("theta_max", np.inf)):
+            v = d.get(key)
+            if v is None:
+                bounds[key] = np.full(nt, default)
+                continue
+            try:
+                a = np.array([default if x is None else x for x in (v if isinstance(v, (list, tuple)) else [v] * nt)], float)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{key}: expected {nt} numbers (null for unbounded), got {v!r}") from None
+            if a.shape != (nt,) or np.any(np.isnan(a)):
+                raise ConfigError(f"{key}: expected {nt} numbers (null for unbounded), got {v!r}")
+            bounds[key] = a
+        if np.any(bounds["theta_min"] > bounds["theta_max"]):
+            raise ConfigError("theta_min: must not exceed theta_max")
         return cls(
+            theta_min=bounds["theta_min"],
+            theta_max=bounds["theta_max"],
             preset=str(d.get("preset", model_kind)),
             model=model_kind,
             estimate=tuple(est),

@@ -201,11 +201,32 @@ class ParameterEKF:
         S = 0.5 * (S + S.T)
         K = np.linalg.solve(S, PHt.T).T
         self.z = self.z + K @ r
+        if c.theta_min is not None:
+            self._project()
         IKH = np.eye(self.n) - K @ H
         P = IKH @ self.P @ IKH.T + K @ c.R @ K.T
         self.P = 0.5 * (P + P.T)
         nis = float(r @ np.linalg.solve(S, r))
         return r, S, nis
+
+    def _project(self) -> None:
+        """Estimate projection onto the θ bounds, weighted by P⁻¹ (Simon & Chia 2002):
+        ``z ← z − P eᵢ (zᵢ − bᵢ)/Pᵢᵢ`` for each violated bound, so correlated components
+        (e.g. f_a beside a load held at Q_l ≥ 0) take up what the bound removes; the active
+        bound is then a perfect measurement, ``P ← P − P eᵢ eᵢᵀ P / Pᵢᵢ``."""
+        c = self.config
+        for j in range(self.nt):
+            i = self.nx + j
+            v = self.z[i]
+            b = c.theta_min[j] if v < c.theta_min[j] else (c.theta_max[j] if v > c.theta_max[j] else None)
+            if b is None or not self.P[i, i] > 0:
+                continue
+            Pi = self.P[:, i].copy()
+            self.z = self.z - Pi * ((v - b) / Pi[i])
+            self.z[i] = b
+            # the active bound acts as a perfect measurement θ_j = b_j
+            self.P = self.P - np.outer(Pi, Pi) / Pi[i]
+            self.P = 0.5 * (self.P + self.P.T)
 
     def step(self, t: float, y, u) -> StepResult:
         """Process the measurement ``y`` at time ``t`` and store the command ``u`` applied

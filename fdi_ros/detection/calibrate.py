@@ -1,0 +1,80 @@
+"""Threshold calibration from fault-free runs (the seed's rule, with a stated margin).
+
+For each monitored fault, C is the smallest multiplier that no fault-free sample exceeds,
+times ``1 + margin``: the runs are made with the alarm disabled (C = ∞), the largest
+decision statistic over all fault-free samples after a short warm-up is taken, and the
+margin is added. The result is written as the detector node's YAML parameter file, with the
+provenance (estimator preset, seeds, margin, the maxima) in comments. Calibration seeds are
+kept apart from evaluation seeds by the callers (``fdi calibrate`` uses seeds from 1000 up,
+``fdi eval --monte-carlo`` from 0 up).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import yaml
+
+from ..detection.detector import FAULTS, FaultRule
+from ..evaluation.runner import max_statistics, run
+
+DEFAULT_RULES = {
+    "threshold": {},
+    "rebase": {"nis_gate": 40.0, "hold": 3, "tau": 0.0},
+    "cusum": {"k": 0.5},
+}
+
+
+def template_rules(rule: str, settings: dict | None = None) -> list[FaultRule]:
+    s = dict(DEFAULT_RULES[rule])
+    s.update(settings or {})
+    out = []
+    for fault in FAULTS:
+        d = dict(s, rule=rule)
+        d.setdefault("C", 1.0)  # placeholder; calibrate() disables the alarm while measuring
+        out.append(FaultRule.from_dict(fault, d))
+    return out
+
+
+def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
+              warmup: float = 0.1, progress=None) -> tuple[list[FaultRule], dict]:
+    """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen."""
+    disabled = [replace(r, C=math.inf, h=math.inf) for r in rules]
+    worst = {r.fault: 0.0 for r in rules}
+    where = {r.fault: None for r in rules}
+    for data in fault_free_data:
+        rr = run(data, ekf_cfg, disabled)
+        for f, v in max_statistics(rr, warmup).items():
+            if math.isfinite(v) and v > worst[f]:
+                worst[f] = v
+                where[f] = getattr(getattr(data, "scenario", None), "name", None) or getattr(data, "path", "?")
+        if progress:
+            progress()
+    out = []
+    for r in rules:
+        level = worst[r.fault] * (1.0 + margin)
+        out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
+    return out, {"max_statistic": worst, "worst_run": where}
+
+
+def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", stale_timeout=1.0,
+                  provenance: dict | None = None, node="detector") -> str:
+    params = {"hardware_id": hardware_id, "stale_timeout": stale_timeout,
+              "faults": [r.fault for r in rules]}
+    for r in rules:
+        sec = {"param": r.param, "label": r.label, "unit": r.unit, "rule": r.rule,
+               "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
+        if r.rule in ("threshold", "rebase"):
+            sec["C"] = round(float(r.C), 4)
+        if r.rule == "cusum":
+            sec.update(k=r.k, h=round(float(r.h), 4))
+        if r.rule == "rebase":
+            sec.update(nis_gate=r.nis_gate, hold=r.hold, tau=r.tau)
+        sec["warmup"] = r.warmup
+        elif r.nis_gate:
+            sec["nis_gate"] = r.nis_gate
+        params[r.fault] = sec
+    head = ["# Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it)."]
+    for k, v in (provenance or {}).items():
+        head.append(f"# {k}: {v}")
+    return "\n".join(head) + "\n" + yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False)

@@ -1,0 +1,91 @@
+"""``fdi calibrate``: calibrate detector thresholds on fault-free runs and write the YAML.
+
+Simulates the fault-free twins of the chosen data sets on calibration seeds (from 1000 up,
+apart from the evaluation seeds), optionally also fault-free random variants (other loads
+and references), runs the estimator with alarms disabled and writes
+``config/detector_<preset>.yaml`` (or ``--out``) with C = max statistic × (1 + margin).
+Fault-free bags can be given instead with ``--bags``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from ..bagio.actuator_bag import BagError, read_actuator_bag
+from ..detection.calibrate import calibrate, detector_yaml, template_rules
+from ..estimation.config import ConfigError
+from ..paramfile import ParamFileError
+from ..sim.actuator_sim import simulate
+from ..sim.scenario import data_set, random_variant
+from .common import fail, load_estimator
+
+
+def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed: int = 1000):
+    scs = []
+    for n in sets:
+        for seed in range(first_seed, first_seed + n_seeds):
+            scs.append(data_set(n, seed=seed).fault_free())
+        for i in range(n_variants):
+            rng = np.random.default_rng([n, first_seed + i, 7])
+            scs.append(random_variant(data_set(n), rng, name=f"set{n}_cal{i}").fault_free())
+    groups: dict = {}
+    for s in scs:
+        groups.setdefault(s.model, []).append(s)
+    out = []
+    for g in groups.values():
+        out.extend(simulate(g))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="fdi calibrate", description=__doc__.splitlines()[0])
+    ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
+    ap.add_argument("--rule", choices=["threshold", "rebase", "cusum"], default="rebase")
+    ap.add_argument("--sets", default="1,2,3,4")
+    ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
+    ap.add_argument("--variants", type=int, default=10, help="fault-free random variants per set")
+    ap.add_argument("--margin", type=float, default=0.1, help="C = max × (1 + margin)")
+    ap.add_argument("--nis-gate", type=float, default=40.0)
+    ap.add_argument("--tau", type=float, default=0.0, help="rebase: baseline time constant [s]")
+    ap.add_argument("--bags", nargs="*", help="calibrate on these fault-free bags instead")
+    ap.add_argument("--out", help="output YAML (default config/detector_<preset>.yaml)")
+    a = ap.parse_args(argv)
+    prog = "fdi calibrate"
+    try:
+        cfg = load_estimator(a.estimator)
+    except (ConfigError, ParamFileError, FileNotFoundError) as e:
+        return fail(prog, str(e))
+    settings = {"nis_gate": a.nis_gate, "tau": a.tau} if a.rule == "rebase" else {}
+    rules = template_rules(a.rule, settings)
+    if a.bags:
+        try:
+            data = [read_actuator_bag(b) for b in a.bags]
+        except BagError as e:
+            return fail(prog, str(e))
+        src = f"bags {a.bags}"
+    else:
+        sets = [int(s) for s in a.sets.split(",")]
+        data = calibration_runs(sets, a.seeds, a.variants)
+        src = f"fault-free sets {sets}, seeds 1000..{1000 + a.seeds - 1}, {a.variants} variants per set"
+    from tqdm import tqdm
+    bar = tqdm(total=len(data), desc="calibrating", file=sys.stderr, disable=None)
+    cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
+    bar.close()
+    out = a.out or f"config/detector_{cfg.preset}.yaml"
+    text = detector_yaml(cal, provenance={
+        "estimator": cfg.preset, "rule": a.rule, "runs": f"{len(data)} ({src})",
+        "margin": a.margin, "max statistic": {k: round(v, 4) for k, v in info["max_statistic"].items()},
+        "worst run": info["worst_run"]})
+    with open(out, "w") as f:
+        f.write(text)
+    for r in cal:
+        print(f"{r.fault}: rule {r.rule}, C = {r.C:.4g} (max fault-free statistic "
+              f"{info['max_statistic'][r.fault]:.4g} in {info['worst_run'][r.fault]})")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

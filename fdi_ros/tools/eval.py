@@ -1,0 +1,157 @@
+"""``fdi eval``: run estimator and detector offline on bags and score the alarms.
+
+Per bag and fault it prints the first detection, the delay after onset, the alarm
+intervals, the false-alarm samples (outside the fault's window, from the bag's ground
+truth) and the wrong-isolation samples; ``--json`` writes them per bag
+(``{"faults": {"actuator_current": {"alarms": [[t_on, t_off], …]}, …}}``), ``--plots`` draws
+the seed's figures. ``--monte-carlo N`` simulates N noise seeds (``--variants``: also other
+faults, loads and references) of one data set and reports detection rate, delay
+distribution and false-alarm rate, on all cores. A bag that cannot be read is reported and
+the others are still evaluated (exit code 1 then).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from ..bagio.actuator_bag import BagError, read_actuator_bag
+from ..detection.detector import DetectorConfigError
+from ..estimation.config import ConfigError
+from ..evaluation.runner import FAULT_KEYS, format_score, run, score
+from ..paramfile import ParamFileError, bag_path
+from .common import fail, load_estimator, load_rules
+
+PROG = "fdi eval"
+
+
+def _json_run(rr, sc, windows):
+    out = {"faults": {}, "windows": windows, "samples": int(len(rr.t)),
+           "rejected_samples": int(rr.rejected.sum())}
+    for f in FAULT_KEYS:
+        if f in sc:
+            out["faults"][f] = sc[f]
+    return out
+
+
+def _mc_worker(args):
+    scen_dicts, est, det, grace = args
+    from ..sim.actuator_sim import simulate
+    from ..sim.scenario import Scenario
+    cfg = load_estimator(est)
+    rules = load_rules(det)
+    scs = [Scenario.from_dict(d) for d in scen_dicts]
+    res = []
+    for sim in simulate(scs):
+        rr = run(sim, cfg, rules)
+        res.append(score(rr, sim.scenario.fault_windows(), grace))
+    return res
+
+
+def monte_carlo(a, est, det) -> int:
+    from multiprocessing import get_context
+
+    from tqdm import tqdm
+
+    from ..sim.scenario import data_set, random_variant
+    scs = []
+    for seed in range(a.first_seed, a.first_seed + a.monte_carlo):
+        s = data_set(a.set, seed=seed)
+        if a.variants:
+            s = random_variant(s, np.random.default_rng([a.set, seed, 11]), name=f"set{a.set}_var{seed}")
+        scs.append(s)
+        scs.append(s.fault_free())
+    chunk = max(1, min(25, len(scs) // (2 * (os.cpu_count() or 1)) or 1))
+    jobs = [([s.to_dict() for s in scs[i:i + chunk]], est, det, a.grace) for i in range(0, len(scs), chunk)]
+    results = []
+    with get_context("spawn").Pool(a.jobs or os.cpu_count()) as pool:
+        with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
+            for r in pool.imap(_mc_worker, jobs):
+                results.extend(r)
+                bar.update(len(r))
+    summary = {"set": a.set, "runs": a.monte_carlo, "variants": bool(a.variants),
+               "seeds": [a.first_seed, a.first_seed + a.monte_carlo - 1], "faults": {}}
+    for f in FAULT_KEYS:
+        present = [r[f] for r in results if r[f]["present"]]
+        delays = np.array([r["delay"] for r in present if r["detected"]], float)
+        fa = sum(r[f]["false_alarm_samples"] for r in results)
+        ff = sum(r[f]["fault_free_samples"] for r in results)
+        wi = sum(r[f]["wrong_isolation_samples"] for r in results)
+        runs_fa = sum(1 for r in results if r[f]["false_alarm_samples"] > 0)
+        s = {"detection_rate": (len(delays) / len(present)) if present else None,
+             "delay_median": float(np.median(delays)) if delays.size else None,
+             "delay_p95": float(np.percentile(delays, 95)) if delays.size else None,
+             "delay_max": float(delays.max()) if delays.size else None,
+             "false_alarm_samples": int(fa), "fault_free_samples": int(ff),
+             "false_alarm_rate": fa / ff if ff else None, "runs_with_false_alarms": runs_fa,
+             "runs_total": len(results), "wrong_isolation_samples": int(wi)}
+        summary["faults"][f] = s
+        dr = "n/a" if s["detection_rate"] is None else f"{100 * s['detection_rate']:.1f} %"
+        md = "n/a" if s["delay_median"] is None else f"{s['delay_median']:.3f} s"
+        p95 = "n/a" if s["delay_p95"] is None else f"{s['delay_p95']:.3f} s"
+        print(f"{f:<17} detection {dr}; delay median {md}, p95 {p95}; false-alarm samples "
+              f"{fa}/{ff} ({100 * fa / max(ff, 1):.3f} %) in {runs_fa} of {len(results)} runs; "
+              f"wrong isolation {wi}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(summary, fh, indent=2)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("bags", nargs="*", help="bag directories (or shipped names like set3)")
+    ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
+    ap.add_argument("--detector", help="detector YAML (default detector_<preset>)")
+    ap.add_argument("--json", help="write results as JSON")
+    ap.add_argument("--plots", help="directory for PNG figures")
+    ap.add_argument("--grace", type=float, default=0.05, help="seconds after a fault's end still counted as its window")
+    ap.add_argument("--monte-carlo", type=int, default=0, metavar="N")
+    ap.add_argument("--set", type=int, default=4, help="data set for --monte-carlo (default 4)")
+    ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=0)
+    a = ap.parse_args(argv)
+    try:
+        cfg = load_estimator(a.estimator)
+        det = a.detector or f"detector_{cfg.preset}"
+        rules = load_rules(det)
+    except (ConfigError, ParamFileError, DetectorConfigError, FileNotFoundError) as e:
+        return fail(PROG, str(e))
+    if a.monte_carlo:
+        return monte_carlo(a, a.estimator, det)
+    if not a.bags:
+        return fail(PROG, "give at least one bag (or --monte-carlo N)")
+    results, rc = {}, 0
+    for b in a.bags:
+        try:
+            path = bag_path(b)
+            data = read_actuator_bag(path)
+        except (BagError, FileNotFoundError) as e:
+            print(f"{PROG}: {b}: {e}", file=sys.stderr)
+            results[b] = {"error": str(e)}
+            rc = 1
+            continue
+        rr = run(data, cfg, rules)
+        windows = data.fault_windows()
+        sc = score(rr, windows, a.grace)
+        print(format_score(str(b), sc))
+        if rr.rejected.any():
+            print(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
+        results[b] = _json_run(rr, sc, windows)
+        if a.plots:
+            from ..evaluation.plots import plot_run
+            os.makedirs(a.plots, exist_ok=True)
+            for f in plot_run(rr, data, windows, cfg, a.plots, os.path.basename(str(path).rstrip("/"))):
+                print(f"  plot {f}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results}, fh, indent=2)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
