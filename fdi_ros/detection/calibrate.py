@@ -70,9 +70,9 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
             sec.update(k=r.k, h=round(float(r.h), 4))
         if r.rule == "rebase":
             sec.update(nis_gate=r.nis_gate, hold=r.hold, tau=r.tau)
-        sec["warmup"] = r.warmup
         elif r.nis_gate:
             sec["nis_gate"] = r.nis_gate
+        sec["warmup"] = r.warmup
         params[r.fault] = sec
     head = ["# Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it)."]
     for k, v in (provenance or {}).items():

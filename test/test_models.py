@@ -1,0 +1,88 @@
+"""Model tests: analytic Jacobians vs finite differences, load/current equivalence, simulator."""
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from fdi_ros.models.actuator import ActuatorParams, LinearActuator, SoftActuator
+from fdi_ros.models.base import Integrator, numerical_jacobians
+from fdi_ros.sim.actuator_sim import simulate
+from fdi_ros.sim.scenario import Scenario, data_set
+
+
+@pytest.mark.parametrize("model", [LinearActuator(), SoftActuator()])
+def test_jacobians_match_finite_differences(model):
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = rng.normal(size=model.nx) * np.array([1, 0.1, 20, 0.5, 0.01, 0.01][: model.nx])
+        u = rng.normal(size=1) * 30
+        p = rng.normal(size=3) * np.array([2, 0.01, 50])
+        A, Bp, Bu = model.jacobians(x, u, p)
+        An, Bpn, Bun = numerical_jacobians(model, x, u, p, eps=1e-7)
+        np.testing.assert_allclose(A, An, rtol=1e-5, atol=1e-6 * np.abs(An).max())
+        np.testing.assert_allclose(Bp, Bpn, rtol=1e-5, atol=1e-8)
+        np.testing.assert_allclose(Bu, Bun, rtol=1e-5, atol=1e-8)
+
+
+def test_measurement_jacobian_divides_by_alpha():
+    m = SoftActuator()
+    Cx, Cp = m.h_jacobians(np.zeros(6), np.zeros(3))
+    assert Cp[1, 1] == pytest.approx(1 / 0.978)
+    assert Cx[0, 2] == 1 and Cx[1, 4] == 1
+
+
+def test_linear_model_load_equals_current_fault():
+    """A load Q_l at the output is a current fault of −Q_l/(N·Kq): identical derivatives."""
+    q = ActuatorParams()
+    m = LinearActuator(q)
+    x = np.array([0.3, 5.0, 0.02])
+    u = np.array([10.0])
+    d_load = m.f(x, u, np.array([0.0, 0.0, 75.0]))
+    d_curr = m.f(x, u, np.array([-75.0 / (q.N * q.Kq), 0.0, 0.0]))
+    np.testing.assert_allclose(d_load, d_curr, rtol=1e-12, atol=1e-12)
+    assert 75.0 / (q.N * q.Kq) == pytest.approx(5.0)
+
+
+def test_rk4_matches_matrix_exponential_on_linear_model():
+    m = LinearActuator()
+    x0 = np.array([0.1, 2.0, 0.01])
+    u = np.array([20.0])
+    p = np.array([1.0, 0.0, 10.0])
+    dt = 0.01
+    # exact ZOH solution via the augmented exponential
+    n = 3
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = m.A
+    M[:n, n] = m.Bu @ u + m.Bp @ p
+    exact = (expm(M * dt) @ np.concatenate([x0, [1.0]]))[:n]
+    got = Integrator("rk4", 100)(m, x0, u, p, dt)
+    np.testing.assert_allclose(got, exact, rtol=1e-9, atol=1e-12)
+
+
+def test_closed_loop_simulation_reproducible_and_batch_independent():
+    s = data_set(3, seed=5)
+    a = simulate(s)
+    b, _ = simulate([s, s.with_(seed=6)])
+    np.testing.assert_array_equal(a.n_m_meas, b.n_m_meas)
+    np.testing.assert_array_equal(a.s_m_meas, b.s_m_meas)
+
+
+def test_simulator_linear_plant_tracks_reference_and_shows_faults():
+    r = simulate(data_set(1))
+    k = int(round(1.19 / 0.01))
+    # position loop settles: the *measured* position follows the reference
+    assert abs(r.s_m_meas[k] - 0.05) < 0.003
+    # the load of 75 N·m needs +5 A from the velocity integrator: i2 = 5·taui/Kr
+    k2 = int(round(2.2 / 0.01))
+    q = ActuatorParams()
+    assert r.x_true[k2, 1] == pytest.approx(5.0 * q.taui / q.Kr, rel=0.02)
+    # the sensor fault is in the measurement at 0.8 s (ramp half-way): 0.0125 rad
+    assert r.f_s[80] == pytest.approx(0.0125)
+
+
+def test_complex_model_converges_with_substeps():
+    s = Scenario(model="complex", duration=0.8, reference=((0.0, 0.0), (0.1, 0.15)), F_s=0.0, F_a=0.0,
+                 Q_l=0.0)
+    a = simulate(s, substeps=200)
+    b = simulate(s, substeps=800)
+    err = np.abs(a.x_true[:, 4] - b.x_true[:, 4]).max()
+    assert err < 2e-4 * 0.15 / 0.15  # position error well below the 2 mrad sensor noise
