@@ -183,6 +183,31 @@ def run_study(reduction: str | None = None, sets=(2, 4, 6, 10), ukf: bool = True
         aug.append(row)
         log("aug", kind, design, n, s_a, sim.scenario.name, tc, row["mag_err_pct"], row["sigma_final_rel"])
     res["augmented"] = aug
+
+    # ---- bearing-error variant (thesis variant 4): the filter's model has k_z, c_z −30 %
+    bv = simulate("bearing_error")
+    q4 = {"k_z": [7e7, 7e7], "c_z": [350.0, 350.0]}
+    brow = [dict(filter="none (bearing-error model)", n_meas=0, rms=node_rms(bv.x, dof, meas),
+                 rms_late=node_rms(bv.x, dof, meas, t0=0.5))]
+    for aug_ in (False, True):
+        cfg = filter_config("eq23", MEASURED_SETS[4], reduction=reduction, augmented=aug_,
+                            s_a=1e-4 if aug_ else None, unbalance_fraction=1.0 if not aug_ else 0.2,
+                            plant_extra=q4)
+        out = run_filter(cfg, meas, "ekf")
+        names = out["model"].state_names
+        row = dict(filter="EKF eq23" + (" augmented" if aug_ else ""), n_meas=4,
+                   rms=node_rms(out["z"][:, :out["nx"]], names, meas),
+                   rms_late=node_rms(out["z"][:, :out["nx"]], names, meas, t0=0.5),
+                   samples_per_s=len(meas.t) / out["wall"])
+        if aug_:
+            fin = out["z"][-1, -2:]
+            row.update(theta_final_rel=(fin / q.me).tolist(),
+                       mag_err_pct=float(100 * (np.hypot(*fin) / q.me - 1)),
+                       phase_err_deg=float(np.degrees(np.arctan2(fin[1], fin[0]))),
+                       t_conv_s=convergence(out["z"][:, -2:], meas.theta, meas.t))
+        brow.append(row)
+        log("bearing variant", row)
+    res["bearing_error"] = brow
     return res
 
 
@@ -213,6 +238,16 @@ def format_tables(res: dict) -> str:
         L.append(f"{r['filter']:<6}{r['design']:<8}{r['n_meas']:>5}{_f(r['s_a'], '{:.3g}'):>10}{r['noise_um']:>9g}"
                  f"{_f(r['t_conv_s'], '{:.4f}'):>10}{r['mag_err_pct']:>10.3f}{r['phase_err_deg']:>9.3f}{sg:>20}"
                  f"{r['wall_s']:>8.2f}{r['samples_per_s']:>11.0f}")
+    if res.get("bearing_error"):
+        L.append("")
+        L.append("Bearing-error variant (filter model k_z, c_z −30 %, true unbalance or θ estimated from 20 %), 4 DOFs")
+        for r in res["bearing_error"]:
+            cells = "".join(f"{_f(r['rms'][n]):>10} ({_f(r['rms_late'][n])})".rjust(20) for n in EVAL_NODES)
+            extra = ""
+            if "mag_err_pct" in r:
+                extra = (f"  |θ| err {r['mag_err_pct']:.2f} %, φ err {r['phase_err_deg']:.2f}°, "
+                         f"t_conv {_f(r['t_conv_s'], '{:.4f}')} s")
+            L.append(f"{r['filter']:<30}{cells}{extra}")
     return "\n".join(L)
 
 
