@@ -1,0 +1,145 @@
+"""Detector and evaluation tests: known inputs give known alarm intervals and delays."""
+import math
+
+import numpy as np
+import pytest
+
+from fdi_ros.bagio.actuator_bag import BagError, read_actuator_bag, write_sim_bag
+from fdi_ros.detection.detector import Detector, DetectorConfigError, FaultRule, rules_from_params
+from fdi_ros.evaluation.runner import RunResult, intervals, score
+
+
+def _feed(rule, means, sigmas=None, nis=None, T=0.01):
+    det = Detector([rule])
+    out = []
+    for k, m in enumerate(means):
+        s = 1.0 if sigmas is None else sigmas[k]
+        out.append(det.step(k * T, {rule.param: (m, s)}, None if nis is None else nis[k])[0])
+    return out
+
+
+def test_threshold_rule_alarms_exactly_while_exceeded():
+    r = FaultRule.from_dict("actuator_current", {"C": 2.0, "warmup": 0.0})
+    means = [0, 1, 2.5, 3, 1.9, 0, -2.1, 0]
+    st = _feed(r, means)
+    assert [s.active for s in st] == [False, False, True, True, False, False, True, False]
+    assert st[2].onset == pytest.approx(0.02) and st[3].onset == pytest.approx(0.02)
+    assert [s.level for s in st][:3] == [0, 0, 2]
+    assert st[1].level == 0 and _feed(r, [1.7])[0].level == 1  # 1.7 > 0.8·2: WARN
+
+
+def test_persistence_counts():
+    r = FaultRule.from_dict("actuator_current", {"C": 1.0, "on_count": 2, "off_count": 3, "warmup": 0.0})
+    st = _feed(r, [2, 0, 2, 2, 0, 0, 2, 0, 0, 0])
+    assert [s.active for s in st] == [False, False, False, True, True, True, True, True, True, False]
+
+
+def test_rebase_absorbs_changes_with_nis_spikes():
+    r = FaultRule.from_dict("actuator_current", {"rule": "rebase", "C": 1.0, "nis_gate": 50, "hold": 2,
+                                                 "warmup": 0.0})
+    means = [0, 0, -5, -5, -5, -5, -5, -3, -3]
+    nis = [1, 1, 200, 1, 1, 1, 1, 2, 2]
+    st = _feed(r, means, nis=nis)
+    # the −5 step came with a NIS spike: absorbed; the later +2 change had no spike: alarm
+    assert [s.active for s in st] == [False] * 7 + [True, True]
+    assert st[7].statistic == pytest.approx(2.0)
+
+
+def test_cusum_accumulates_small_persistent_shift():
+    r = FaultRule.from_dict("position_sensor", {"rule": "cusum", "k": 0.5, "h": 3.0, "warmup": 0.0})
+    st = _feed(r, [0, 0] + [1.0] * 10)
+    first = next(i for i, s in enumerate(st) if s.active)
+    assert first == 2 + 6  # 0.5 per sample above the drift: 3.0 reached after 6 samples, exceeded at 7th
+
+
+def test_warmup_suppresses_startup_alarms():
+    r = FaultRule.from_dict("actuator_current", {"C": 1.0, "warmup": 0.05})
+    st = _feed(r, [5] * 10)
+    assert [s.active for s in st].index(True) == 5
+
+
+def test_invalid_estimate_gives_error_status_not_crash():
+    r = FaultRule.from_dict("actuator_current", {"C": 1.0})
+    st = _feed(r, [math.nan], sigmas=[1.0])
+    assert st[0].level == 2 and "no valid estimate" in st[0].message
+
+
+@pytest.mark.parametrize("params,needle", [
+    ({"faults": ["actuator_current"]}, "actuator_current: settings missing"),
+    ({"faults": ["actuator_current"], "actuator_current.rule": "threshold"}, "actuator_current.C"),
+    ({"faults": ["actuator_current"], "actuator_current.C": -1}, "actuator_current.C"),
+    ({"faults": ["actuator_current"], "actuator_current.C": 2, "actuator_current.rule": "magic"}, "rule"),
+    ({"faults": ["actuator_current"], "actuator_current.C": 2, "actuator_current.colour": 1}, "unknown"),
+    ({"faults": "actuator_current"}, "faults:"),
+])
+def test_detector_config_errors(params, needle):
+    with pytest.raises(DetectorConfigError, match=needle):
+        rules_from_params(params)
+
+
+def test_score_known_intervals_delays_false_alarms_and_isolation():
+    t = np.arange(20) * 0.1
+    a_cur = np.zeros(20, bool); a_cur[[3, 4, 15, 16, 17]] = True
+    a_sen = np.zeros(20, bool); a_sen[[16]] = True
+    rr = RunResult(t=t, names=(), z=None, sigma=None, nis=None, stat={}, threshold={},
+                   active={"actuator_current": a_cur, "position_sensor": a_sen}, level={},
+                   rejected=np.zeros(20, bool))
+    sc = score(rr, {"actuator_current": (1.4, 1.9), "position_sensor": None}, grace=0.0)
+    c = sc["actuator_current"]
+    assert c["alarms"] == [[0.3, 0.4], [1.5, 1.7]]
+    assert c["first_detection"] == pytest.approx(1.5) and c["delay"] == pytest.approx(0.1)
+    assert c["false_alarm_samples"] == 2 and c["wrong_isolation_samples"] == 0
+    s = sc["position_sensor"]
+    assert not s["present"] and s["false_alarm_samples"] == 1 and s["wrong_isolation_samples"] == 1
+    assert intervals(t, np.ones(20, bool)) == [[0.0, 1.9]]
+
+
+# --- bad input through the bag interface ------------------------------------------------
+
+def _tiny_sim():
+    from fdi_ros.sim.actuator_sim import simulate
+    from fdi_ros.sim.scenario import Scenario
+    return simulate(Scenario(model="linear", duration=0.2))
+
+
+def test_bag_missing_topic_is_a_clear_error(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    p = tmp_path / "only_cmd"
+    with Writer(p, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        w.add_connection("/actuator/speed_command", "sensor_msgs/msg/JointState", typestore=ts)
+    with pytest.raises(BagError, match="no /actuator/joint_states topic"):
+        read_actuator_bag(p)
+
+
+def test_missing_and_corrupt_bags(tmp_path):
+    with pytest.raises(BagError, match="does not exist"):
+        read_actuator_bag(tmp_path / "nope")
+    p = write_sim_bag(tmp_path / "b", _tiny_sim())
+    mcap = next(p.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagError):
+        read_actuator_bag(p)
+
+
+def test_nan_and_wrong_size_samples_are_flagged_and_rejected(tmp_path):
+    from fdi_ros.evaluation.runner import run
+    from fdi_ros.tools.common import load_estimator, load_rules
+    sim = _tiny_sim()
+    sim.n_m_meas[5] = np.nan
+    p = write_sim_bag(tmp_path / "nan", sim)
+    d = read_actuator_bag(p)
+    assert d.flagged[5] and d.flagged.sum() == 1
+    rr = run(d, load_estimator("ekf_l"), load_rules("detector_ekf_nl"))
+    assert rr.rejected[5] and rr.rejected.sum() == 1
+    assert np.all(np.isfinite(rr.z[6:]))
+    # wrong array size in a message: the reader flags it
+    from fdi_ros.bagio import actuator_bag as ab
+
+    class Msg:
+        name = ["motor", "servo"]
+        velocity = np.array([1.0])
+        position = np.array([np.nan, 0.1])
+    assert all(math.isnan(v) for v in ab._measurement(Msg()))
