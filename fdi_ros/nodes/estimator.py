@@ -100,7 +100,7 @@ def _node_class():
             self.pub = self.create_publisher(DiagnosticArray, p["estimate_topic"], qos)
             self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], 10)
             self.create_subscription(JointState, p["measurement_topic"], self.on_measurement, qos)
-            self.create_subscription(JointState, p["command_topic"], self.on_command, qos)
+            self.cmd_sub = self.create_subscription(JointState, p["command_topic"], self.on_command, qos)
             self.create_service(Trigger, "~/reset", self.on_reset)
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
@@ -171,10 +171,12 @@ def _node_class():
                 c["time_jump_resets"] += 1
                 self.get_logger().warning(f"time jumped back from {last / 1e9:.3f} s to "
                                           f"{t_ns / 1e9:.3f} s (looped bag?): filter reset")
+                self._drain(force=True)   # the old timeline's waiting measurements, held
                 self._reset_filter()
-                # commands stamped after the jump target belong to the old timeline
-                k = bisect.bisect_right(self.cmd_t, t_ns)
-                del self.cmd_t[k:], self.cmd_v[k:]
+                # if the command stream has not jumped back yet, its buffer is the old
+                # timeline's (a looped bag's commands of the same stamps would pair wrongly)
+                if self.cmd_t and (self.cmd_t[-1] - t_ns) / 1e9 > self.p["time_jump_threshold"]:
+                    del self.cmd_t[:], self.cmd_v[:]
             self.last_meas_ns = t_ns
             if self.epoch_ns is None:   # as read_actuator_bag: time from the first measurement
                 self.epoch_ns = t_ns
@@ -197,12 +199,27 @@ def _node_class():
 
         def on_pairing_timer(self):
             if self.pending:
+                self._take_queued_commands()
                 self._drain(check_timeout=True)
+
+        def _take_queued_commands(self):
+            """Before declaring the command stream silent, consume commands that are already
+            queued in the middleware but not yet dispatched (a CPU-starved executor runs this
+            timer late; its callback times then say nothing about the stream)."""
+            sub = self.cmd_sub
+            for _ in range(self.p["qos_depth"]):
+                try:
+                    with sub.handle:
+                        info = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:  # rclpy internals changed: fall back to callback times
+                    return
+                if info is None:
+                    return
+                self.on_command(info[0])
 
         def on_reset(self, request, response):
             self.counts["service_resets"] += 1
-            self._reset_filter()
-            self.last_meas_ns = None
+            self._reset_filter()   # last_meas_ns kept: a later jump back is still detected
             self.get_logger().info("filter reset by service call")
             response.success = True
             response.message = "filter reset; it restarts at the next measurement"
@@ -214,7 +231,7 @@ def _node_class():
             self.pending.clear()
 
         # ------------------------------------------------------------ processing
-        def _drain(self, check_timeout=False):
+        def _drain(self, check_timeout=False, force=False):
             now = time.monotonic()
             to = self.p["pairing_timeout"]
             while self.pending:
@@ -224,7 +241,7 @@ def _node_class():
                 elif check_timeout and now - arrived >= to and (
                         self.last_cmd_arrival is None or now - self.last_cmd_arrival >= to):
                     held = True
-                elif len(self.pending) > self.p["qos_depth"]:
+                elif force or len(self.pending) > self.p["qos_depth"]:
                     held = True
                 else:
                     return
