@@ -128,8 +128,9 @@ def _node_class():
 
         def _init_state(self):
             self.pending = deque()       # (t_ns, stamp, y, steady arrival)
-            self.cmd_t: list = []        # command stamps (ns), increasing
-            self.cmd_v: list = []
+            # command timelines: a jump back by more than time_jump_threshold (a looped bag)
+            # opens a new segment; measurements pair within segs[0] until they jump too
+            self.segs = deque([([], [])])   # (stamps ns increasing, values)
             self.last_cmd_arrival = None
             self.last_meas_ns = None     # latest accepted measurement stamp
             self.epoch_ns = None         # filter time origin (first measurement after a reset)
@@ -173,10 +174,12 @@ def _node_class():
                                           f"{t_ns / 1e9:.3f} s (looped bag?): filter reset")
                 self._drain(force=True)   # the old timeline's waiting measurements, held
                 self._reset_filter()
-                # if the command stream has not jumped back yet, its buffer is the old
-                # timeline's (a looped bag's commands of the same stamps would pair wrongly)
-                if self.cmd_t and (self.cmd_t[-1] - t_ns) / 1e9 > self.p["time_jump_threshold"]:
-                    del self.cmd_t[:], self.cmd_v[:]
+                # move to the commands' next timeline, or, if the command stream has not
+                # jumped back yet, start an empty one (the old commands must not pair)
+                if len(self.segs) > 1:
+                    self.segs.popleft()
+                else:
+                    self.segs[0] = ([], [])
             self.last_meas_ns = t_ns
             if self.epoch_ns is None:   # as read_actuator_bag: time from the first measurement
                 self.epoch_ns = t_ns
@@ -188,12 +191,18 @@ def _node_class():
             from ..bagio.actuator_bag import _command
 
             t_ns = stamp_ns(msg.header.stamp)
-            k = bisect.bisect_left(self.cmd_t, t_ns)   # a repeat or a loop replaces the tail
-            del self.cmd_t[k:], self.cmd_v[k:]
-            self.cmd_t.append(t_ns)
-            self.cmd_v.append(_command(msg))
-            if len(self.cmd_t) > 4 * self.p["qos_depth"]:
-                del self.cmd_t[: 2 * self.p["qos_depth"]], self.cmd_v[: 2 * self.p["qos_depth"]]
+            ts, vs = self.segs[-1]
+            if ts and (ts[-1] - t_ns) / 1e9 > self.p["time_jump_threshold"]:
+                self.segs.append(([], []))          # the command stream jumped back
+                if len(self.segs) > 3:
+                    self.segs.popleft()
+                ts, vs = self.segs[-1]
+            k = bisect.bisect_left(ts, t_ns)        # a repeat or reordering replaces the tail
+            del ts[k:], vs[k:]
+            ts.append(t_ns)
+            vs.append(_command(msg))
+            if len(ts) > 4 * self.p["qos_depth"]:
+                del ts[: 2 * self.p["qos_depth"]], vs[: 2 * self.p["qos_depth"]]
             self.last_cmd_arrival = time.monotonic()
             self._drain()
 
@@ -236,8 +245,11 @@ def _node_class():
             to = self.p["pairing_timeout"]
             while self.pending:
                 t_ns, stamp, y, arrived = self.pending[0]
-                if self.cmd_t and self.cmd_t[-1] >= t_ns:
+                ts = self.segs[0][0]
+                if ts and ts[-1] >= t_ns:
                     held = False
+                elif len(self.segs) > 1:            # no more commands for this timeline
+                    held = True
                 elif check_timeout and now - arrived >= to and (
                         self.last_cmd_arrival is None or now - self.last_cmd_arrival >= to):
                     held = True
@@ -252,7 +264,8 @@ def _node_class():
             from ..estimation.ekf import RejectedSample
 
             c = self.counts
-            k = bisect.bisect_right(self.cmd_t, t_ns) - 1
+            ts, vs = self.segs[0]
+            k = bisect.bisect_right(ts, t_ns) - 1
             if k < 0:
                 c["no_command"] += 1
                 self._warn("nocmd", f"no speed command at or before {t_ns / 1e9:.6f} s on "
@@ -261,11 +274,11 @@ def _node_class():
             if held:
                 c["commands_held"] += 1
                 self._warn("held", f"no speed command arrived for the measurement at "
-                                   f"{t_ns / 1e9:.6f} s: holding the one of {self.cmd_t[k] / 1e9:.6f} s")
+                                   f"{t_ns / 1e9:.6f} s: holding the one of {ts[k] / 1e9:.6f} s")
             t = (t_ns - self.epoch_ns) / 1e9
             t0 = time.perf_counter()
             try:
-                r = self.ekf.step(t, y, [self.cmd_v[k]])
+                r = self.ekf.step(t, y, [vs[k]])
             except RejectedSample as e:
                 c["rejected"] += 1
                 self._warn("rej", f"rejected the measurement at {t_ns / 1e9:.6f} s: {e}")
