@@ -304,3 +304,34 @@ def test_two_namespaces_at_once(ros_env, tmp_path):
     finally:
         codes = p.close()
     assert all(c == 0 for c in codes.values()), codes
+
+
+def test_shipped_presets_match_fdi_eval(ros_env, tmp_path):
+    """The shipped tuning (ekf_nl.yaml + the calibrated detector_ekf_nl.yaml), as users run it."""
+    try:
+        est = load_params(config_path("ekf_nl"), "estimator")
+        det = load_params(config_path("detector_ekf_nl"), "detector")
+    except FileNotFoundError as e:
+        pytest.skip(str(e))
+    lis = Listener()
+    pfile = write_params_file(tmp_path / "shipped.yaml", {
+        "estimator": dict(est, diagnostics_period=0.2), "detector": det})
+    p = Pipeline.__new__(Pipeline)
+    p.tmp, p.est, p.det, p.pfile, p.listener = tmp_path, est, det, pfile, lis
+    p.namespaces, p.extra, p.procs = [""], [], {}
+    for node in ("estimator", "detector"):
+        p.start(node)
+    try:
+        p.wait_ready()
+        for name in ("set4", "set3"):
+            bag = _bag(name)
+            mark = len(lis.diagnostics)
+            rp = p.replay(bag, rate=10.0)
+            assert rp.wait(60) == 0, rp.output()
+            seq = p.collect(mark, bag_stamps(bag))
+            ref = reference(bag, est, det)
+            assert_same(seq, ref)
+            print(f"shipped presets, {name}: alarms {alarm_intervals(sorted(seq.items()))}")
+    finally:
+        codes = p.close()
+    assert all(c == 0 for c in codes.values()), codes

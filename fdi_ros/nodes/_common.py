@@ -8,7 +8,8 @@ The estimate encoding (``encode_estimate``/``decode_estimate``) defines the
 ``fdi/estimate`` topic: a ``diagnostic_msgs/DiagnosticArray`` with one status named
 ``estimate`` whose KeyValues are ``<name>`` = mean, ``<name>.sigma`` = σ (``repr(float)``
 so values round-trip bit for bit), ``<output>.innovation``, ``<output>.innovation_sigma``,
-``S.<out_i>.<out_j>``, ``nis`` and ``reset``; see docs/NODES.md.
+``S.<out_i>.<out_j>``, ``nis``, ``reset``, ``guard_tripped``, ``time`` and ``epoch_ns``;
+see docs/NODES.md.
 """
 from __future__ import annotations
 
@@ -193,7 +194,7 @@ def status_prefix(node) -> str:
 ESTIMATE_STATUS = "estimate"
 
 
-def encode_estimate(stamp, result, hardware_id: str, message: str = ""):
+def encode_estimate(stamp, result, hardware_id: str, message: str = "", epoch_ns: int = 0):
     """A :class:`~fdi_ros.estimation.ekf.StepResult` as a DiagnosticArray (see module doc)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
@@ -209,6 +210,10 @@ def encode_estimate(stamp, result, hardware_id: str, message: str = ""):
         for j, oj in enumerate(outs):
             pairs.append((f"S.{oi}.{oj}", result.S[i, j]))
     pairs.append(("nis", result.nis))
+    # filter time (s since the first measurement after the last reset) and that origin's
+    # stamp: the detector decides on this time base, exactly as the offline evaluation
+    pairs.append(("time", result.t))
+    pairs.append(("epoch_ns", str(int(epoch_ns))))
     pairs.append(("reset", "1" if result.reset else "0"))
     pairs.append(("guard_tripped", "1" if result.guard_tripped else "0"))
     st = DiagnosticStatus(level=DiagnosticStatus.OK, name=ESTIMATE_STATUS,
@@ -221,7 +226,8 @@ def encode_estimate(stamp, result, hardware_id: str, message: str = ""):
 
 
 def decode_estimate(msg):
-    """DiagnosticArray → (stamp_ns, {name: (mean, σ)}, nis, reset) or None if not an estimate."""
+    """DiagnosticArray → (stamp_ns, {name: (mean, σ)}, nis, reset, time, epoch_ns) or None if
+    the array holds no estimate. ``time`` falls back to the stamp in seconds, ``epoch_ns`` to 0."""
     for st in msg.status:
         if st.name == ESTIMATE_STATUS or st.name.endswith(": " + ESTIMATE_STATUS):
             break
@@ -235,7 +241,13 @@ def decode_estimate(msg):
             if base in vals:
                 est[base] = (_f(vals[base]), _f(v))
     nis = _f(vals.get("nis", "nan"))
-    return stamp_ns(msg.header.stamp), est, nis, vals.get("reset") == "1"
+    st = stamp_ns(msg.header.stamp)
+    t = _f(vals["time"]) if "time" in vals else st / 1e9
+    try:
+        epoch = int(vals.get("epoch_ns", "0"))
+    except ValueError:
+        epoch = 0
+    return st, est, nis, vals.get("reset") == "1", t, epoch
 
 
 def _f(s: str) -> float:

@@ -90,6 +90,7 @@ def _node_class():
             self.create_subscription(DiagnosticArray, p["estimate_topic"], self.on_estimate, qos)
             self.last_rx = self.get_clock().now()
             self.last_stamp = None
+            self.epoch_ns = 0
             self.last = {}          # fault -> last FaultStatus
             self.stale = False
             self.last_stale_pub = None
@@ -97,7 +98,7 @@ def _node_class():
             self.create_timer(min(p["stale_timeout"] / 10, 0.1), self.on_timer)
             self.get_logger().info(
                 "faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "
-                                      f"{r.C if r.rule == 'threshold' else r.h:g})" for r in self.det.rules)
+                                      f"{r.h if r.rule == 'cusum' else r.C:g})" for r in self.det.rules)
                 + f"; {p['estimate_topic']} -> {p['diagnostics_topic']}")
 
         def _name(self, label):
@@ -107,14 +108,15 @@ def _node_class():
             dec = decode_estimate(msg)
             if dec is None:
                 return
-            t_ns, est, nis, reset = dec
+            t_ns, est, nis, reset, t, epoch_ns = dec
             if reset or (self.last_stamp is not None and t_ns < self.last_stamp):
                 self.det.reset()
             self.last_stamp = t_ns
             self.last_rx = self.get_clock().now()
             self.stale = False
             self.n += 1
-            out = self.det.step(t_ns / 1e9, est, nis)
+            self.epoch_ns = epoch_ns
+            out = self.det.step(t, est, nis)
             arr = DiagnosticArray()
             arr.header.stamp = msg.header.stamp
             arr.status = [self._status(s) for s in out]
@@ -125,10 +127,11 @@ def _node_class():
         def _status(self, s, level=None, message=None):
             rule = next(r for r in self.det.rules if r.fault == s.fault)
             lv = s.level if level is None else level
-            bound = s.threshold * s.sigma if rule.rule == "threshold" else s.threshold
+            bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase") else s.threshold
+            onset = math.nan if s.onset is None else self.epoch_ns / 1e9 + s.onset
             pairs = [("estimate", s.estimate), ("sigma", s.sigma), ("threshold", bound),
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),
-                     ("level", str(lv)), ("onset", s.onset if s.onset is not None else math.nan),
+                     ("level", str(lv)), ("onset", onset),
                      ("param", s.param), ("rule", rule.rule)]
             return DiagnosticStatus(level=level_bytes(lv), name=self._name(s.label),
                                     hardware_id=self.p["hardware_id"],
@@ -154,7 +157,7 @@ def _node_class():
             for r in self.det.rules:
                 s = self.last.get(r.fault) or FaultStatus(r.fault, r.label, r.param, STALE, False,
                                                           math.nan, math.nan, math.nan,
-                                                          r.C if r.rule == "threshold" else r.h,
+                                                          r.h if r.rule == "cusum" else r.C,
                                                           None, text, math.nan)
                 sts.append(self._status(s, level=STALE, message=text))
             arr = DiagnosticArray()

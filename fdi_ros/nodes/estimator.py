@@ -134,6 +134,7 @@ def _node_class():
             self.last_cmd_arrival = None
             self.last_meas_ns = None     # latest accepted measurement stamp
             self.epoch_ns = None         # filter time origin (first measurement after a reset)
+            self.u_last = None           # last valid command used (held if one is malformed)
             self.counts = dict(measurements=0, processed=0, rejected=0, out_of_order=0,
                                duplicates=0, time_jump_resets=0, service_resets=0,
                                guard_trips=0, commands_held=0, no_command=0)
@@ -237,6 +238,7 @@ def _node_class():
         def _reset_filter(self):
             self.ekf.reset()
             self.epoch_ns = None
+            self.u_last = None
             self.pending.clear()
 
         # ------------------------------------------------------------ processing
@@ -275,10 +277,20 @@ def _node_class():
                 c["commands_held"] += 1
                 self._warn("held", f"no speed command arrived for the measurement at "
                                    f"{t_ns / 1e9:.6f} s: holding the one of {ts[k] / 1e9:.6f} s")
+            u = vs[k]
+            if not math.isfinite(u):             # a malformed command: hold the last good one
+                if self.u_last is None:
+                    c["no_command"] += 1
+                    self._warn("nocmd", f"no valid speed command at or before {t_ns / 1e9:.6f} s")
+                    return
+                c["commands_held"] += 1
+                self._warn("held", f"invalid speed command at {ts[k] / 1e9:.6f} s: holding the last valid one")
+                u = self.u_last
+            self.u_last = u
             t = (t_ns - self.epoch_ns) / 1e9
             t0 = time.perf_counter()
             try:
-                r = self.ekf.step(t, y, [vs[k]])
+                r = self.ekf.step(t, y, [u])
             except RejectedSample as e:
                 c["rejected"] += 1
                 self._warn("rej", f"rejected the measurement at {t_ns / 1e9:.6f} s: {e}")
@@ -292,7 +304,7 @@ def _node_class():
             if r.guard_tripped:
                 c["guard_trips"] += 1
                 self._warn("guard", "NIS divergence guard tripped: filter re-initialised")
-            self.pub.publish(encode_estimate(stamp, r, self.p["hardware_id"]))
+            self.pub.publish(encode_estimate(stamp, r, self.p["hardware_id"], epoch_ns=self.epoch_ns))
 
         # ------------------------------------------------------------ diagnostics
         def publish_status(self):

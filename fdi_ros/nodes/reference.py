@@ -1,10 +1,10 @@
 """Offline reference of the node pipeline (ROS-free): what estimator + detector must publish.
 
-``offline_statuses(bag, estimator_params, detector_params)`` runs ``ParameterEKF`` and
-``Detector`` over ``read_actuator_bag`` data with exactly the node semantics: the command of
-the same or latest earlier stamp, filter time measured from the first measurement
-(``(stamp − first) / 1e9``), the measured position divided by α, rejected samples skipped
-(no estimate, no detector step). It returns, per measurement stamp, each fault's level,
+``offline_statuses(bag, estimator_params, detector_params)`` runs the offline evaluation
+core of ``fdi eval`` (``fdi_ros.evaluation.runner.run``: ``ParameterEKF`` and ``Detector``
+over ``read_actuator_bag`` data: the command of the same or latest earlier stamp, a
+malformed command held, filter time from the first measurement, position ÷ α, rejected
+samples skipped) with the node-side parameter merging (``build_config``/``build_detector``). It returns, per measurement stamp, each fault's level,
 estimate and σ. ``alarm_intervals`` turns that into (first, last) stamp runs of ERROR. The
 integration tests and ``fdi monitor`` compare the ROS result with it sample for sample.
 """
@@ -18,36 +18,33 @@ import numpy as np
 def offline_statuses(bag, estimator_params: dict, detector_params: dict, start_index: int = 0):
     """→ list of (stamp_ns, {fault: (level, estimate, sigma)}) for every accepted sample.
 
-    ``start_index``: start the filter at that measurement (an estimator started mid-bag)."""
+    Runs ``fdi eval``'s core, :func:`fdi_ros.evaluation.runner.run`, over the bag (from
+    measurement ``start_index`` on, with the time origin there: an estimator started
+    mid-bag)."""
+    from dataclasses import replace
+
     from ..bagio.actuator_bag import read_actuator_bag
-    from ..detection.detector import Detector
-    from ..estimation.ekf import ParameterEKF, RejectedSample
+    from ..evaluation.runner import run
     from .detector import build_detector
     from .estimator import build_config
 
     data = read_actuator_bag(bag)
-    ekf = ParameterEKF(build_config(dict(estimator_params)))
-    det: Detector = build_detector(dict(detector_params))
-    alpha = float(getattr(getattr(ekf.model, "params", None), "alpha", 1.0))
+    cfg = build_config(dict(estimator_params))
+    det = build_detector(dict(detector_params))
     stamps = data.t0_ns + np.round(data.t * 1e9).astype(np.int64)
+    if start_index:
+        s = stamps[start_index:]
+        data = replace(data, t=(s - s[0]) / 1e9, n_m=data.n_m[start_index:],
+                       s_m=data.s_m[start_index:], n_ref=data.n_ref[start_index:])
+        stamps = s
+    rr = run(data, cfg, det.rules)
+    series = {r.fault: rr.series(r.param) for r in det.rules}
     out = []
-    t_first = None
-    for k in range(start_index, len(data.t)):
-        st = int(stamps[k])
-        if t_first is None:
-            t_first = st
-        u = data.n_ref[k]
-        if not math.isfinite(u):
+    for k in range(len(rr.t)):
+        if rr.rejected[k]:
             continue
-        try:
-            r = ekf.step((st - t_first) / 1e9, [data.n_m[k], data.s_m[k] / alpha], [u])
-        except RejectedSample:
-            continue
-        est = {n: (float(m), float(s)) for n, m, s in zip(r.names, r.z, r.sigma)}
-        if r.reset:
-            det.reset()
-        res = det.step(st / 1e9, est, float(r.nis))
-        out.append((st, {s.fault: (s.level, s.estimate, s.sigma) for s in res}))
+        out.append((int(stamps[k]), {f: (int(rr.level[f][k]), float(m[k]), float(sg[k]))
+                                     for f, (m, sg) in series.items()}))
     return out
 
 
