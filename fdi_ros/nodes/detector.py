@@ -33,6 +33,7 @@ NODE_PARAMS = {
     "qos_depth": 1000,
 }
 _KNOWN_TOP = {"preset", "faults"}
+DEFAULT_PRESET = "detector_ekf_nl"
 
 
 def build_detector(params: dict, logger=None):
@@ -47,17 +48,24 @@ def build_detector(params: dict, logger=None):
         merged = load_preset(PROG, preset, "detector")
     merged.update(params)
     if not any(k == "faults" or "." in k for k in merged):
-        raise StartupError("no fault thresholds given: pass the detector file written by "
-                           "'fdi calibrate' with --params-file, or -p preset:=<detector file>")
+        # nothing given at all: the shipped calibration of the default estimator preset
+        try:
+            merged = dict(load_preset(PROG, DEFAULT_PRESET, "detector"), **params)
+        except StartupError:
+            raise StartupError("no fault thresholds given: pass the detector file written by "
+                               "'fdi calibrate' with --params-file, or -p preset:=<detector file>") from None
+        if logger is not None:
+            logger.info(f"no thresholds given: using the shipped {DEFAULT_PRESET}.yaml")
     try:
         det = Detector.from_dict(merged)
     except DetectorConfigError as e:
         raise StartupError(f"invalid detector parameter: {e}") from None
     faults = {r.fault for r in det.rules}
-    extra = sorted(k for k in merged if k.split(".", 1)[0] not in faults | _KNOWN_TOP | set(FAULTS))
+    extra = sorted(k for k in merged
+                   if k.split(".", 1)[0] not in faults | _KNOWN_TOP | set(FAULTS) | set(NODE_PARAMS))
     if extra and logger is not None:
         logger.warning(f"parameters not used by the detector: {extra}")
-    return det
+    return det, merged
 
 
 def _node_class():
@@ -70,6 +78,11 @@ def _node_class():
             super().__init__("detector", automatically_declare_parameters_from_overrides=True)
             warn_unapplied_sections(self, argv)
             p = {k: declare(self, k, v) for k, v in NODE_PARAMS.items()}
+            self.det, merged = build_detector(all_params(self, exclude=NODE_PARAMS), self.get_logger())
+            overrides = getattr(self, "_parameter_overrides", {})
+            for k in NODE_PARAMS:   # node-level keys of a preset file, unless set explicitly
+                if k in merged and k not in overrides:
+                    p[k] = merged[k]
             for k in ("estimate_topic", "diagnostics_topic", "hardware_id"):
                 if not isinstance(p[k], str) or not p[k]:
                     raise StartupError(f"parameter '{k}': expected a non-empty string, got {p[k]!r}")
@@ -82,7 +95,6 @@ def _node_class():
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
             self.p = p
-            self.det = build_detector(all_params(self, exclude=NODE_PARAMS), self.get_logger())
             self.prefix = status_prefix(self)
             qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
@@ -90,7 +102,7 @@ def _node_class():
             self.create_subscription(DiagnosticArray, p["estimate_topic"], self.on_estimate, qos)
             self.last_rx = self.get_clock().now()
             self.last_stamp = None
-            self.epoch_ns = 0
+            self.epoch_ns = None
             self.last = {}          # fault -> last FaultStatus
             self.stale = False
             self.last_stale_pub = None
@@ -109,7 +121,9 @@ def _node_class():
             if dec is None:
                 return
             t_ns, est, nis, reset, t, epoch_ns = dec
-            if reset or (self.last_stamp is not None and t_ns < self.last_stamp):
+            # a new filter run (its first estimates may be lost while a restarted estimator's
+            # publisher matches, so the epoch is the reliable sign) or time going back
+            if reset or epoch_ns != self.epoch_ns or (self.last_stamp is not None and t_ns < self.last_stamp):
                 self.det.reset()
             self.last_stamp = t_ns
             self.last_rx = self.get_clock().now()
@@ -128,7 +142,7 @@ def _node_class():
             rule = next(r for r in self.det.rules if r.fault == s.fault)
             lv = s.level if level is None else level
             bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase") else s.threshold
-            onset = math.nan if s.onset is None else self.epoch_ns / 1e9 + s.onset
+            onset = math.nan if s.onset is None else (self.epoch_ns or 0) / 1e9 + s.onset
             pairs = [("estimate", s.estimate), ("sigma", s.sigma), ("threshold", bound),
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),
                      ("level", str(lv)), ("onset", onset),

@@ -15,12 +15,13 @@ import math
 import numpy as np
 
 
-def offline_statuses(bag, estimator_params: dict, detector_params: dict, start_index: int = 0):
+def offline_statuses(bag, estimator_params: dict, detector_params: dict, start_index: int = 0,
+                     epoch_index: int | None = None):
     """→ list of (stamp_ns, {fault: (level, estimate, sigma)}) for every accepted sample.
 
     Runs ``fdi eval``'s core, :func:`fdi_ros.evaluation.runner.run`, over the bag (from
     measurement ``start_index`` on, with the time origin there: an estimator started
-    mid-bag)."""
+    mid-bag; ``epoch_index``: the measurement its time counts from, default ``start_index``)."""
     from dataclasses import replace
 
     from ..bagio.actuator_bag import read_actuator_bag
@@ -30,11 +31,12 @@ def offline_statuses(bag, estimator_params: dict, detector_params: dict, start_i
 
     data = read_actuator_bag(bag)
     cfg = build_config(dict(estimator_params))
-    det = build_detector(dict(detector_params))
+    det, _ = build_detector(dict(detector_params))
     stamps = data.t0_ns + np.round(data.t * 1e9).astype(np.int64)
-    if start_index:
+    if start_index or epoch_index:
+        e = stamps[start_index if epoch_index is None else epoch_index]
         s = stamps[start_index:]
-        data = replace(data, t=(s - s[0]) / 1e9, n_m=data.n_m[start_index:],
+        data = replace(data, t=(s - e) / 1e9, n_m=data.n_m[start_index:],
                        s_m=data.s_m[start_index:], n_ref=data.n_ref[start_index:])
         stamps = s
     rr = run(data, cfg, det.rules)

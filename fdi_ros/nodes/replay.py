@@ -215,12 +215,16 @@ class Replay:
                 break
             log.info(f"loop {it} done, restarting")
         elapsed = time.monotonic() - t_run0
-        for p in list(self.pubs.values()) + ([self.clock_pub] if self.clock_pub else []):
+        from rclpy.duration import Duration
+        for name, p in list(self.pubs.items()) + ([("/clock", self.clock_pub)] if self.clock_pub else []):
+            if p.get_subscription_count() == 0:
+                continue
+            t_ack = time.monotonic()
             try:
-                from rclpy.duration import Duration
                 p.wait_for_all_acked(Duration(seconds=5))
             except Exception:
                 pass
+            log.debug(f"{name}: acknowledged in {time.monotonic() - t_ack:.3f} s")
         log.info(f"replay finished: {sent} messages in {elapsed:.3f} s "
                  f"({duration / elapsed if elapsed > 0 else float('inf'):.1f}x real time)")
         return 0
