@@ -35,8 +35,10 @@ setup(
         "tqdm",
     ],
     extras_require={
-        "test": ["pytest", "pytest-timeout", "hypothesis"],
-        "bench": ["filterpy"],
+        # numba: the compiled EKF fast path (backend: numba|auto); tests check it equals numpy
+        "test": ["pytest", "pytest-timeout", "hypothesis", "numba"],
+        "fast": ["numba"],
+        "bench": ["filterpy", "numba"],
     },
     zip_safe=True,
     maintainer="fdi_ros developers",

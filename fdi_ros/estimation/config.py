@@ -100,6 +100,8 @@ class EKFConfig:
     #: bounds on θ (estimate projection after each update, e.g. a passive load Q_l >= 0)
     theta_min: np.ndarray | None = None
     theta_max: np.ndarray | None = None
+    #: "numpy" (plain path), "numba" (compiled fast path, fdi_ros.estimation.fast) or "auto"
+    backend: str = "numpy"
 
     @property
     def nx(self) -> int:
@@ -115,7 +117,8 @@ class EKFConfig:
         d = _unflatten(dict(d))
         known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
                  "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
-                 "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max"}
+                 "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max",
+                 "backend"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown estimator parameter(s) {unknown}")
@@ -179,6 +182,17 @@ class EKFConfig:
             bounds[key] = a
         if np.any(bounds["theta_min"] > bounds["theta_max"]):
             raise ConfigError("theta_min: must not exceed theta_max")
+        backend = d.get("backend", "numpy")
+        if backend not in ("numpy", "numba", "auto"):
+            raise ConfigError(f"backend: must be 'numpy', 'numba' or 'auto', got {backend!r}")
+        if backend == "numba":
+            from ..models.actuator_jit import available
+            if not available():
+                raise ConfigError("backend: 'numba' requested but numba is not installed "
+                                  "(pip install numba, extra 'fast'); use 'numpy' or 'auto'")
+            if model_kind not in ("linear", "soft"):
+                raise ConfigError(f"backend: no compiled path for model {model_kind!r} "
+                                  "(only 'linear' and 'soft'); use 'numpy' or 'auto'")
         return cls(
             theta_min=bounds["theta_min"],
             theta_max=bounds["theta_max"],
@@ -200,6 +214,7 @@ class EKFConfig:
             plant=dict(plant),
             guard_nis=float(gn),
             guard_window=int(gw),
+            backend=str(backend),
         )
 
 

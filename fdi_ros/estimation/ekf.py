@@ -72,6 +72,8 @@ class ParameterEKF:
         self.T = T
         # Fθ (continuous) from the per-sample decay fraction: e^{Fθ T} = 1 − d
         self.Ftheta = np.log1p(-np.asarray(config.theta_decay, float)) / T
+        from .fast import attach  # config.backend: compiled fast path or None (plain)
+        self._fast = attach(self)
         self.reset()
 
     # ---------------------------------------------------------------- lifecycle
@@ -102,6 +104,8 @@ class ParameterEKF:
     # ---------------------------------------------------------------- steps
     def predict(self, u: np.ndarray, dt: float) -> None:
         """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
+        if self._fast is not None:
+            return self._fast.predict(u, dt)
         c = self.config
         m = self.model
         if hasattr(m, "discretize"):
@@ -190,6 +194,10 @@ class ParameterEKF:
 
     def update(self, y: np.ndarray):
         """Measurement update with the Joseph form (eq. 7–11); returns (r, S, NIS)."""
+        if self._fast is not None:
+            out = self._fast.update(y)
+            if out is not None:
+                return out
         c = self.config
         x, th = self.z[: self.nx], self.z[self.nx:]
         p = self._p_full(th)
@@ -235,6 +243,10 @@ class ParameterEKF:
         Raises :class:`RejectedSample` (filter untouched) for non-finite or wrongly sized
         data or a time that does not increase.
         """
+        if self._fast is not None:  # compiled path (config.backend), same semantics
+            res = self._fast.step(t, y, u)
+            if res is not None:
+                return res
         y = self._check("measurement", y, self.model.ny)
         u = self._check("command", u, self.model.nu)
         if not math.isfinite(t):

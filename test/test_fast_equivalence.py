@@ -1,0 +1,128 @@
+"""The compiled fast path (``backend: numba``) equals the plain NumPy path on the shipped bags.
+
+For EKF-L and EKF-NL (shipped presets) on bags/set1..set4, estimate z, σ, innovation and NIS
+of every sample agree to 1e-9: z, σ and the innovation relative to each component's range
+over the run, NIS to 1e-9·(1 + NIS) (1e-7 for the non-shipped Van Loan variant of EKF-NL,
+whose plain computation is itself ill-conditioned). Also: the default backend is the plain path, the
+rejection errors are the same, bounds on θ (plain update) and the NIS guard still work.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from fdi_ros.bagio.actuator_bag import read_actuator_bag  # noqa: E402
+from fdi_ros.estimation.ekf import ParameterEKF, RejectedSample  # noqa: E402
+from fdi_ros.evaluation.runner import measurement_arrays  # noqa: E402
+from fdi_ros.paramfile import bag_path  # noqa: E402
+from fdi_ros.tools.common import load_estimator  # noqa: E402
+
+TOL = 1e-9
+
+
+def _run(ekf, t, Y, U):
+    out = [ekf.step(float(t[k]), Y[k], U[k]) for k in range(len(t))]
+    return {"z": np.array([r.z for r in out]), "sigma": np.array([r.sigma for r in out]),
+            "innovation": np.array([r.innovation for r in out]),
+            "nis": np.array([r.nis for r in out])}
+
+
+def _assert_same(a, b, what, tol=TOL):
+    for key in ("z", "sigma", "innovation"):
+        x, y = a[key], b[key]
+        scale = np.maximum(np.abs(x).max(axis=0), 1e-300)
+        err = (np.abs(x - y) / scale).max()
+        assert err <= tol, f"{what}: {key} differs by {err:.3g} of its range"
+    err = (np.abs(a["nis"] - b["nis"]) / (1.0 + np.abs(a["nis"]))).max()
+    assert err <= tol, f"{what}: NIS differs by {err:.3g}"
+
+
+@pytest.fixture(scope="module")
+def bags():
+    return {s: measurement_arrays(read_actuator_bag(bag_path(s)), 0.978)
+            for s in ("set1", "set2", "set3", "set4")}
+
+
+@pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
+def test_fast_equals_plain_on_shipped_bags(preset, bags):
+    cfg = load_estimator(preset)
+    assert cfg.backend == "numpy"
+    plain = ParameterEKF(cfg)
+    assert plain._fast is None
+    fast = ParameterEKF(dataclasses.replace(cfg, backend="numba"))
+    assert fast._fast is not None
+    for name, (t, Y, U) in bags.items():
+        plain.reset()
+        fast.reset()
+        _assert_same(_run(plain, t, Y, U), _run(fast, t, Y, U), f"{preset} {name}")
+        assert np.allclose(plain.P, fast.P, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
+def test_fast_van_loan_and_plain_integrators(preset, bags):
+    t, Y, U = bags["set3"]
+    for kw in ({"q_discretization": "van_loan"}, {"input_noise_std": 0.0},
+               {"integrator": "euler", "substeps": 50}):
+        cfg = dataclasses.replace(load_estimator(preset), **kw)
+        a = _run(ParameterEKF(cfg), t[:150], Y[:150], U[:150])
+        b = _run(ParameterEKF(dataclasses.replace(cfg, backend="numba")), t[:150], Y[:150], U[:150])
+        # Van Loan on the stiff soft model at rest exponentiates -F·Δt (e^{20.6} ≈ 1e9) and
+        # then cancels it against Φ: the plain computation is itself conditioned only to
+        # ~1e-16·1e9; measured differences 1.6e-9 (z) and 2.6e-8 (σ), so 1e-7 there
+        tol = 1e-7 if (preset == "ekf_nl" and "q_discretization" in kw) else TOL
+        _assert_same(a, b, f"{preset} {kw}", tol)
+
+
+def test_fast_rejections_and_bounds(bags):
+    t, Y, U = bags["set4"]
+    cfg = load_estimator("ekf_nl")
+    plain, fast = ParameterEKF(cfg), ParameterEKF(dataclasses.replace(cfg, backend="numba"))
+    for e in (plain, fast):
+        e.step(0.0, Y[0], U[0])
+    msgs = []
+    for e in (plain, fast):
+        got = []
+        for args in ((0.01, [np.nan, 0.0], U[1]), (0.01, [1.0], U[1]), (0.01, Y[1], [np.inf]),
+                     (0.0, Y[1], U[1]), (float("nan"), Y[1], U[1]), (0.01, "x", U[1])):
+            with pytest.raises(RejectedSample) as ei:
+                e.step(*args)
+            got.append(str(ei.value))
+        msgs.append(got)
+    assert msgs[0] == msgs[1]
+    # lists are accepted as in the plain path
+    a, b = plain.step(0.01, list(Y[1]), list(U[1])), fast.step(0.01, list(Y[1]), list(U[1]))
+    assert np.allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
+    # bounds on θ: the projection runs (plain update), still equal. (A bound placed exactly
+    # at a value the estimate hovers around, e.g. f_a >= 0 without a current fault, is a
+    # discontinuous decision on the sign of ~1e-48: any rounding difference flips it.)
+    t, Y, U = bags["set3"]
+    bcfg = dataclasses.replace(cfg, theta_min=np.array([-0.05, -np.inf]),
+                               theta_max=np.array([1.0, np.inf]))
+    _assert_same(_run(ParameterEKF(bcfg), t, Y, U),
+                 _run(ParameterEKF(dataclasses.replace(bcfg, backend="numba")), t, Y, U), "bounded")
+
+
+def test_fast_guard_and_backend_option(bags):
+    t, Y, U = bags["set3"]
+    cfg = dataclasses.replace(load_estimator("ekf_nl"), guard_nis=1.5, guard_window=5)
+    a = [ParameterEKF(cfg).step, ParameterEKF(dataclasses.replace(cfg, backend="numba")).step]
+    ra = [[f(float(t[k]), Y[k], U[k]) for k in range(len(t))] for f in a]
+    trips = [[r.guard_tripped for r in rr] for rr in ra]
+    assert trips[0] == trips[1] and any(trips[0])
+    for r0, r1 in zip(*ra):
+        assert np.allclose(r0.z, r1.z, rtol=1e-9, atol=1e-9) and np.allclose(r0.sigma, r1.sigma, rtol=1e-9)
+    from fdi_ros.estimation.config import ConfigError, EKFConfig
+    from fdi_ros.paramfile import config_path, load_params
+    d = load_params(config_path("ekf_nl"), "estimator")
+    assert EKFConfig.from_dict({**d, "backend": "auto"}).backend == "auto"
+    with pytest.raises(ConfigError, match="backend"):
+        EKFConfig.from_dict({**d, "backend": "fortran"})
+    with pytest.raises(ConfigError, match="backend"):
+        EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "numba"})
+    # auto on a model without a compiled path falls back to the plain path
+    rc = EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "auto"})
+    assert ParameterEKF(rc)._fast is None
