@@ -37,11 +37,19 @@ def _json_run(rr, sc, windows):
     return out
 
 
+def _with_backend(cfg, backend):
+    """The estimator config with ``--backend`` applied (None: the preset's)."""
+    if not backend:
+        return cfg
+    import dataclasses
+    return dataclasses.replace(cfg, backend=backend)
+
+
 def _mc_worker(args):
-    scen_dicts, est, det, grace = args
+    scen_dicts, est, det, grace, backend = args
     from ..sim.actuator_sim import simulate
     from ..sim.scenario import Scenario
-    cfg = load_estimator(est)
+    cfg = _with_backend(load_estimator(est), backend)
     rules = load_rules(det)
     scs = [Scenario.from_dict(d) for d in scen_dicts]
     res = []
@@ -65,7 +73,8 @@ def monte_carlo(a, est, det) -> int:
         scs.append(s)
         scs.append(s.fault_free())
     chunk = max(1, min(25, len(scs) // (2 * (os.cpu_count() or 1)) or 1))
-    jobs = [([s.to_dict() for s in scs[i:i + chunk]], est, det, a.grace) for i in range(0, len(scs), chunk)]
+    jobs = [([s.to_dict() for s in scs[i:i + chunk]], est, det, a.grace, a.backend)
+            for i in range(0, len(scs), chunk)]
     results = []
     with get_context("spawn").Pool(a.jobs or os.cpu_count()) as pool:
         with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
@@ -114,9 +123,12 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=0)
+    ap.add_argument("--backend", choices=("numpy", "numba", "auto"),
+                    help="EKF backend (default: the preset's; numba = compiled fast path, "
+                         "equal to numpy to 1e-9)")
     a = ap.parse_args(argv)
     try:
-        cfg = load_estimator(a.estimator)
+        cfg = _with_backend(load_estimator(a.estimator), a.backend)
         det = a.detector or f"detector_{cfg.preset}"
         rules = load_rules(det)
     except (ConfigError, ParamFileError, DetectorConfigError, FileNotFoundError) as e:
