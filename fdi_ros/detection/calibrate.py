@@ -25,6 +25,17 @@ DEFAULT_RULES = {
 }
 
 
+def rules_from_template(params: dict) -> list[FaultRule]:
+    """Rules from a detector template (a detector YAML's parameters, C optional)."""
+    from ..detection.detector import rules_from_params
+    from ..estimation.config import _unflatten
+    d = _unflatten(dict(params))
+    for f in d.get("faults", []):
+        if isinstance(d.get(f), dict):
+            d[f].setdefault("C", 1.0)  # placeholder; calibrate() measures it
+    return rules_from_params(d)
+
+
 def template_rules(rule: str, settings: dict | None = None) -> list[FaultRule]:
     s = dict(DEFAULT_RULES[rule])
     s.update(settings or {})
@@ -42,9 +53,10 @@ def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 
     disabled = [replace(r, C=math.inf, h=math.inf) for r in rules]
     worst = {r.fault: 0.0 for r in rules}
     where = {r.fault: None for r in rules}
+    on_count = {r.fault: r.on_count for r in rules}
     for data in fault_free_data:
         rr = run(data, ekf_cfg, disabled)
-        for f, v in max_statistics(rr, warmup).items():
+        for f, v in max_statistics(rr, warmup, on_count).items():
             if math.isfinite(v) and v > worst[f]:
                 worst[f] = v
                 where[f] = getattr(getattr(data, "scenario", None), "name", None) or getattr(data, "path", "?")
@@ -66,6 +78,9 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
         if r.rule in ("threshold", "rebase"):
             sec["C"] = round(float(r.C), 4)
+        if r.rule == "threshold":
+            sec["direction"] = r.direction
+            sec["hold"] = r.hold
         if r.rule == "cusum":
             sec.update(k=r.k, h=round(float(r.h), 4))
         if r.rule == "rebase":
@@ -75,6 +90,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
         sec["warmup"] = r.warmup
         params[r.fault] = sec
     head = ["# Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it)."]
+    node = "/**/" + node if not node.startswith("/") else node
     for k, v in (provenance or {}).items():
         head.append(f"# {k}: {v}")
     return "\n".join(head) + "\n" + yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False)

@@ -15,11 +15,18 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   the estimator's fault model could not explain (an unmodelled load step, a reference step
   into saturation: NIS far above its χ² band) is absorbed into the baseline instead of
   raising an alarm; a fault that the model explains (moderate NIS) is not.
+- ``direction`` (threshold rule): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
+  The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
+  *negative* current bias, so the sign separates a positive current fault from the load's
+  onset in steady state; a negative current fault beside the usual load is the hard
+  "same-sign" case and is reported separately.
 - every rule can add persistence: ``on_count`` consecutive exceedances to raise the alarm
   and ``off_count`` consecutive non-exceedances to clear it;
-- ``nis_gate`` (optional): a sample whose NIS is above the gate (the model could not
-  explain the innovation, as at an unmodelled load step) cannot *start* an alarm; this is
-  the innovation-consistency test of the onset transient.
+- ``nis_gate`` (optional, threshold/cusum): no alarm can *start* while one of the last
+  ``hold`` samples had a NIS above the gate (the model could not explain the innovation,
+  as at a reference step into saturation or an unmodelled load step); an alarm already
+  raised is kept. A real fault that the model explains starts the alarm once its
+  transient has passed.
 
 Isolation: the faults are decided independently; a status says which fault it is. Levels
 follow diagnostic_msgs: OK 0, WARN 1 (statistic above ``warn_fraction`` of the threshold),
@@ -59,13 +66,14 @@ class FaultRule:
     hold: int = 3              # rebase: samples re-based after a NIS spike
     tau: float = 0.0           # rebase: baseline time constant [s] (0 = frozen)
     warmup: float = 0.1        # no alarm within this many seconds of the first estimate
+    direction: int = 0         # threshold: 0 two-sided, +1/−1 one-sided
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
         default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
         d = dict(d)
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
-                 "warn_fraction", "nis_gate", "hold", "tau", "warmup"}
+                 "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -92,7 +100,13 @@ class FaultRule:
                    on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
                    warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
-                   warmup=num("warmup", 0.0, 0.1))
+                   warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)))
+
+
+def _direction(fault: str, v) -> int:
+    if isinstance(v, bool) or v not in (-1, 0, 1):
+        raise DetectorConfigError(f"{fault}.direction: must be -1, 0 or 1, got {v!r}")
+    return int(v)
 
 
 @dataclass
@@ -109,6 +123,7 @@ class FaultStatus:
     onset: float | None        # time the current alarm started
     message: str
     t: float
+    gated: bool = False        # an alarm could not start at this sample (NIS gate)
 
 
 @dataclass
@@ -123,6 +138,7 @@ class _State:
     hold_left: int = 0
     t_last: float | None = None
     t_first: float | None = None
+    gate_left: int = 0
 
 
 class Detector:
@@ -167,7 +183,7 @@ class Detector:
                 st.t_last = t
                 stat, thr = abs(mean - st.base) / sigma, r.C
             elif r.rule == "threshold":
-                stat, thr = abs(z), r.C
+                stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
                 st.g_pos = max(0.0, st.g_pos + z - r.k)
                 st.g_neg = max(0.0, st.g_neg - z - r.k)
@@ -175,7 +191,10 @@ class Detector:
             if st.t_first is None:
                 st.t_first = t
             exceed = stat > thr and (t - st.t_first) >= r.warmup
-            gated = spike and r.rule != "rebase"
+            if spike and r.rule != "rebase":
+                st.gate_left = r.hold
+            gated = st.gate_left > 0
+            st.gate_left = max(0, st.gate_left - 1)
             if exceed and not (gated and not st.active):
                 st.on_run += 1
                 st.off_run = 0
@@ -201,7 +220,7 @@ class Detector:
                 level = OK
                 msg = f"{r.label} OK"
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
-                                   stat, thr, st.onset, msg, t))
+                                   stat, thr, st.onset, msg, t, gated))
         return out
 
 

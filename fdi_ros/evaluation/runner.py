@@ -34,6 +34,7 @@ class RunResult:
     level: dict              # fault -> (K,) int
     rejected: np.ndarray     # (K,) bool
     params: dict = field(default_factory=dict)  # fault -> parameter name
+    gated: dict = field(default_factory=dict)   # fault -> (K,) bool: alarm start blocked
 
     def series(self, name: str):
         i = self.names.index(name)
@@ -65,6 +66,7 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
     thr = {r.fault: np.full(K, np.nan) for r in rules}
     act = {r.fault: np.zeros(K, bool) for r in rules}
     lvl = {r.fault: np.zeros(K, int) for r in rules}
+    gtd = {r.fault: np.zeros(K, bool) for r in rules}
     u_last = None
     for k in range(K):
         u = U[k] if np.all(np.isfinite(U[k])) else u_last  # a missing command is held
@@ -84,8 +86,10 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
             thr[s.fault][k] = s.threshold
             act[s.fault][k] = s.active
             lvl[s.fault][k] = s.level
+            gtd[s.fault][k] = s.gated
     return RunResult(t=t, names=ekf.names, z=z, sigma=sg, nis=nis, stat=stat, threshold=thr,
-                     active=act, level=lvl, rejected=rej, params={r.fault: r.param for r in rules})
+                     active=act, level=lvl, rejected=rej, params={r.fault: r.param for r in rules},
+                     gated=gtd)
 
 
 def intervals(t: np.ndarray, active: np.ndarray) -> list:
@@ -152,12 +156,25 @@ def format_score(name: str, sc: dict) -> str:
     return "\n".join(lines)
 
 
-def max_statistics(rr: RunResult, warmup: float = 0.0) -> dict:
-    """Largest decision statistic per fault over the run (after ``warmup`` seconds)."""
+def max_statistics(rr: RunResult, warmup: float = 0.0, on_count: dict | None = None) -> dict:
+    """Largest decision statistic per fault over the run (after ``warmup`` seconds) that
+    could raise an alarm: samples where a start is gated count as zero, and with
+    persistence ``on_count[f] = n`` the statistic is the running minimum over n samples
+    (an alarm needs n consecutive exceedances)."""
     m = rr.t >= warmup
     out = {}
     for f, s in rr.stat.items():
-        v = s[m]
-        v = v[np.isfinite(v)]
+        v = np.where(np.isfinite(s), s, 0.0)
+        g = rr.gated.get(f)
+        if g is not None:
+            v = np.where(g, 0.0, v)
+        n = (on_count or {}).get(f, 1)
+        if n > 1:
+            w = v.copy()
+            for j in range(1, n):
+                w[j:] = np.minimum(w[j:], v[:-j])
+                w[:j] = 0.0
+            v = w
+        v = v[m]
         out[f] = float(v.max()) if v.size else math.nan
     return out

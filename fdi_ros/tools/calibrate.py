@@ -14,7 +14,9 @@ import sys
 import numpy as np
 
 from ..bagio.actuator_bag import BagError, read_actuator_bag
-from ..detection.calibrate import calibrate, detector_yaml, template_rules
+from ..detection.calibrate import calibrate, detector_yaml, rules_from_template, template_rules
+from ..detection.detector import DetectorConfigError
+from ..paramfile import config_path, load_params
 from ..estimation.config import ConfigError
 from ..paramfile import ParamFileError
 from ..sim.actuator_sim import simulate
@@ -42,7 +44,10 @@ def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed: int = 1000
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="fdi calibrate", description=__doc__.splitlines()[0])
     ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
-    ap.add_argument("--rule", choices=["threshold", "rebase", "cusum"], default="rebase")
+    ap.add_argument("--template", default="detector_rules",
+                    help="detector YAML defining the rules to calibrate (default config/detector_rules.yaml)")
+    ap.add_argument("--rule", choices=["threshold", "rebase", "cusum"],
+                    help="calibrate one rule for both faults instead of the template")
     ap.add_argument("--sets", default="1,2,3,4")
     ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
     ap.add_argument("--variants", type=int, default=10, help="fault-free random variants per set")
@@ -57,8 +62,17 @@ def main(argv=None) -> int:
         cfg = load_estimator(a.estimator)
     except (ConfigError, ParamFileError, FileNotFoundError) as e:
         return fail(prog, str(e))
-    settings = {"nis_gate": a.nis_gate, "tau": a.tau} if a.rule == "rebase" else {}
-    rules = template_rules(a.rule, settings)
+    if a.rule:
+        settings = {"nis_gate": a.nis_gate, "tau": a.tau} if a.rule == "rebase" else {}
+        rules = template_rules(a.rule, settings)
+        node = {}
+    else:
+        try:
+            tpl = load_params(config_path(a.template), "detector")
+            rules = rules_from_template(tpl)
+        except (ParamFileError, FileNotFoundError, DetectorConfigError) as e:
+            return fail(prog, str(e))
+        node = {k: tpl[k] for k in ("hardware_id", "stale_timeout") if k in tpl}
     if a.bags:
         try:
             data = [read_actuator_bag(b) for b in a.bags]
@@ -74,8 +88,8 @@ def main(argv=None) -> int:
     cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
     bar.close()
     out = a.out or f"config/detector_{cfg.preset}.yaml"
-    text = detector_yaml(cal, provenance={
-        "estimator": cfg.preset, "rule": a.rule, "runs": f"{len(data)} ({src})",
+    text = detector_yaml(cal, **node, provenance={
+        "estimator": cfg.preset, "rules": a.rule or a.template, "runs": f"{len(data)} ({src})",
         "margin": a.margin, "max statistic": {k: round(v, 4) for k, v in info["max_statistic"].items()},
         "worst run": info["worst_run"]})
     with open(out, "w") as f:

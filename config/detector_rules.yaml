@@ -1,0 +1,25 @@
+# Decision logic template for 'fdi calibrate' (thresholds C are measured, not set here).
+#  actuator_current: one-sided threshold on f_a/sigma (the usual load, Q_l > 0, looks like a
+#    negative current bias; a positive current fault does not), alarm starts blocked for
+#    'hold' samples after a NIS above nis_gate (innovations the fault model cannot explain:
+#    reference steps into saturation, load steps), 3 consecutive exceedances to raise.
+#  position_sensor: two-sided NIS-aware change test (rebase), see README.
+/**/detector:
+  ros__parameters:
+    hardware_id: industrial_actuator
+    stale_timeout: 1.0
+    faults: [actuator_current, position_sensor]
+    actuator_current:
+      param: f_a
+      rule: threshold
+      direction: 1
+      nis_gate: 20.0
+      hold: 3
+      on_count: 3
+      off_count: 3
+    position_sensor:
+      param: f_s
+      rule: rebase
+      nis_gate: 40.0
+      hold: 3
+      tau: 0.0
