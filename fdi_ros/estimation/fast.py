@@ -83,16 +83,16 @@ def _lu_solve(A, B):
     return X
 
 
-_B3 = np.array([120., 60., 12., 1.])
-_B5 = np.array([30240., 15120., 3360., 420., 30., 1.])
-_B7 = np.array([17297280., 8648640., 1995840., 277200., 25200., 1512., 56., 1.])
-_B9 = np.array([17643225600., 8821612800., 2075673600., 302702400., 30270240., 2162160.,
-                110880., 3960., 90., 1.])
-_B13 = np.array([64764752532480000., 32382376266240000., 7771770303897600., 1187353796428800.,
+_B3 = ((120., 60., 12., 1.))
+_B5 = ((30240., 15120., 3360., 420., 30., 1.))
+_B7 = ((17297280., 8648640., 1995840., 277200., 25200., 1512., 56., 1.))
+_B9 = ((17643225600., 8821612800., 2075673600., 302702400., 30270240., 2162160.,
+                110880., 3960., 90., 1.))
+_B13 = ((64764752532480000., 32382376266240000., 7771770303897600., 1187353796428800.,
                  129060195264000., 10559470521600., 670442572800., 33522128640., 1323241920.,
-                 40840800., 960960., 16380., 182., 1.])
-_THETA = np.array([1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
-                   2.097847961257068e0, 5.371920351148152e0])
+                 40840800., 960960., 16380., 182., 1.))
+_THETA = ((1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
+                   2.097847961257068e0, 5.371920351148152e0))
 
 
 @njit(cache=True, nogil=True)
@@ -108,12 +108,12 @@ def _norm1(A):
     return best
 
 
-_ELL_C = np.array([100800., 10059033600., 4487938430976000., 5914384781877411840000.,
-                   113250775606021113483283660800000000.])
+_ELL_C = ((100800., 10059033600., 4487938430976000., 5914384781877411840000.,
+                   113250775606021113483283660800000000.))
 
 
 @njit(cache=True, nogil=True)
-def _ell(A, nrmA, m, ci):
+def _ell(A, nrmA, m, cm):
     """Al-Mohy–Higham ℓ: extra squarings needed for backward-error safety (order m)."""
     n = A.shape[0]
     if nrmA == 0.0:
@@ -132,7 +132,7 @@ def _ell(A, nrmA, m, ci):
             an = v[j]
     if an == 0.0:
         return 0
-    alpha = an / (nrmA * _ELL_C[ci])
+    alpha = an / (nrmA * cm)
     val = int(math.ceil(math.log2(alpha / 2.0 ** -53) / (2 * m)))
     return max(val, 0)
 
@@ -150,29 +150,29 @@ def expm_pade(A):
     d4 = _norm1(A4) ** 0.25
     d6 = _norm1(A6) ** (1.0 / 6.0)
     eta1 = max(d4, d6)
-    if eta1 < _THETA[0] and _ell(A, nrmA, 3, 0) == 0:
-        b = _B3
-        U = _matmul(A, b[3] * A2 + b[1] * eye)
-        V = b[2] * A2 + b[0] * eye
+    if eta1 < _THETA[0] and _ell(A, nrmA, 3, _ELL_C[0]) == 0:
+        b3 = _B3
+        U = _matmul(A, b3[3] * A2 + b3[1] * eye)
+        V = b3[2] * A2 + b3[0] * eye
         return _lu_solve(V - U, V + U)
     eta2 = max(d4, d6)
-    if eta2 < _THETA[1] and _ell(A, nrmA, 5, 1) == 0:
-        b = _B5
-        U = _matmul(A, b[5] * A4 + b[3] * A2 + b[1] * eye)
-        V = b[4] * A4 + b[2] * A2 + b[0] * eye
+    if eta2 < _THETA[1] and _ell(A, nrmA, 5, _ELL_C[1]) == 0:
+        b5 = _B5
+        U = _matmul(A, b5[5] * A4 + b5[3] * A2 + b5[1] * eye)
+        V = b5[4] * A4 + b5[2] * A2 + b5[0] * eye
         return _lu_solve(V - U, V + U)
     A8 = _matmul(A4, A4)
     d8 = _norm1(A8) ** 0.125
     eta3 = max(d6, d8)
-    if eta3 < _THETA[2] and _ell(A, nrmA, 7, 2) == 0:
-        b = _B7
-        U = _matmul(A, b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
-        V = b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    if eta3 < _THETA[2] and _ell(A, nrmA, 7, _ELL_C[2]) == 0:
+        b7 = _B7
+        U = _matmul(A, b7[7] * A6 + b7[5] * A4 + b7[3] * A2 + b7[1] * eye)
+        V = b7[6] * A6 + b7[4] * A4 + b7[2] * A2 + b7[0] * eye
         return _lu_solve(V - U, V + U)
-    if eta3 < _THETA[3] and _ell(A, nrmA, 9, 3) == 0:
-        b = _B9
-        U = _matmul(A, b[9] * A8 + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
-        V = b[8] * A8 + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    if eta3 < _THETA[3] and _ell(A, nrmA, 9, _ELL_C[3]) == 0:
+        b9 = _B9
+        U = _matmul(A, b9[9] * A8 + b9[7] * A6 + b9[5] * A4 + b9[3] * A2 + b9[1] * eye)
+        V = b9[8] * A8 + b9[6] * A6 + b9[4] * A4 + b9[2] * A2 + b9[0] * eye
         return _lu_solve(V - U, V + U)
     d10 = _norm1(_matmul(A4, A6)) ** 0.1
     eta4 = max(d8, d10)
@@ -182,16 +182,16 @@ def expm_pade(A):
     else:
         s = max(int(math.ceil(math.log2(eta5 / 4.25))), 0)
     sc = 2.0 ** -s
-    s = s + _ell(A * sc, nrmA * sc, 13, 4)
+    s = s + _ell(A * sc, nrmA * sc, 13, _ELL_C[4])
     B = A * 2.0 ** -s
     B2 = A2 * 2.0 ** (-2 * s)
     B4 = A4 * 2.0 ** (-4 * s)
     B6 = A6 * 2.0 ** (-6 * s)
-    b = _B13
-    U2 = _matmul(B6, b[13] * B6 + b[11] * B4 + b[9] * B2)
-    U = _matmul(B, U2 + b[7] * B6 + b[5] * B4 + b[3] * B2 + b[1] * eye)
-    V2 = _matmul(B6, b[12] * B6 + b[10] * B4 + b[8] * B2)
-    V = V2 + b[6] * B6 + b[4] * B4 + b[2] * B2 + b[0] * eye
+    b13 = _B13
+    U2 = _matmul(B6, b13[13] * B6 + b13[11] * B4 + b13[9] * B2)
+    U = _matmul(B, U2 + b13[7] * B6 + b13[5] * B4 + b13[3] * B2 + b13[1] * eye)
+    V2 = _matmul(B6, b13[12] * B6 + b13[10] * B4 + b13[8] * B2)
+    V = V2 + b13[6] * B6 + b13[4] * B4 + b13[2] * B2 + b13[0] * eye
     R = _lu_solve(V - U, V + U)
     for _ in range(s):
         R = _matmul(R, R)
