@@ -107,20 +107,22 @@ def test_preset_detects_unbalance_change_in_shipped_bag():
     from pathlib import Path
 
     from fdi_ros.bagio.rotor_bag import read_rotor_bag
-    from fdi_ros.detection.detector import Detector
+    from fdi_ros.detection.joint import detector_from_dict
     from fdi_ros.estimation.config import EKFConfig
     from fdi_ros.paramfile import load_params
     root = Path(__file__).resolve().parents[1]
     cfg = EKFConfig.from_dict(load_params(root / "config/rotor.yaml", "estimator"))
     dp = load_params(root / "config/rotor_detector.yaml", "detector")
     assert dp.pop("hardware_id") == "rotor"
+    dp.pop("stale_timeout", None)
     d = read_rotor_bag(root / "bags/rotor_unbalance_change")
-    ekf, det = ParameterEKF(cfg), Detector.from_dict(dp)
+    ekf, det = ParameterEKF(cfg), detector_from_dict(dp)
     first = None
     for k in range(len(d.t)):
         r = ekf.step(d.t[k], d.y[k], d.u[k])
         st = det.step(d.t[k], {n: (r.value(n), r.std(n)) for n in ("theta_c", "theta_s")}, r.nis)
-        if any(s.active for s in st) and first is None:
+        assert not st[1].active, "the unbalance change must not be reported as a bearing fault"
+        if st[0].active and first is None:
             first = d.t[k]
     assert first is not None and 0.5 <= first < 0.55
 

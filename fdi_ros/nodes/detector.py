@@ -2,7 +2,9 @@
 
 Thresholds and decision-rule settings come from the detector YAML written by ``fdi
 calibrate`` (``faults: [actuator_current, position_sensor]``, ``<fault>.C``, ``.rule``, …;
-exactly what :meth:`Detector.from_dict` accepts; ``preset`` names a shipped file whose
+exactly what :meth:`Detector.from_dict` accepts, plus the rotor's joint rules ``vector`` and
+``nis`` of :mod:`fdi_ros.detection.joint`, e.g. ``config/rotor_detector.yaml`` with statuses
+``"<node>: unbalance"`` / ``"<node>: bearing"``; ``preset`` names a shipped file whose
 values are defaults) plus the node-level keys in ``NODE_PARAMS``. For every ``fdi/estimate``
 message it publishes one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` with
 ``header.stamp`` = the estimate's stamp and one ``DiagnosticStatus`` per fault, named
@@ -37,7 +39,8 @@ DEFAULT_PRESET = "detector_ekf_nl"
 
 
 def build_detector(params: dict, logger=None):
-    from ..detection.detector import FAULTS, Detector, DetectorConfigError
+    from ..detection.detector import FAULTS, DetectorConfigError
+    from ..detection.joint import detector_from_dict
     from ._common import load_preset
 
     preset = params.get("preset", "")
@@ -57,7 +60,7 @@ def build_detector(params: dict, logger=None):
         if logger is not None:
             logger.info(f"no thresholds given: using the shipped {DEFAULT_PRESET}.yaml")
     try:
-        det = Detector.from_dict(merged)
+        det = detector_from_dict(merged)   # Detector, or CompositeDetector for joint rules
     except DetectorConfigError as e:
         raise StartupError(f"invalid detector parameter: {e}") from None
     faults = {r.fault for r in det.rules}
@@ -141,7 +144,7 @@ def _node_class():
         def _status(self, s, level=None, message=None):
             rule = next(r for r in self.det.rules if r.fault == s.fault)
             lv = s.level if level is None else level
-            bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase") else s.threshold
+            bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
             onset = math.nan if s.onset is None else (self.epoch_ns or 0) / 1e9 + s.onset
             pairs = [("estimate", s.estimate), ("sigma", s.sigma), ("threshold", bound),
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),

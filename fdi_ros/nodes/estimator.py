@@ -18,6 +18,7 @@ the filter; NaN or wrongly sized data is rejected and counted. Its own status go
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import sys
 import time
@@ -40,6 +41,9 @@ NODE_PARAMS = {
     "time_jump_threshold": 0.5,
     "diagnostics_period": 1.0,
     "stats_window": 100,
+    # publish the states' means/σ in fdi/estimate (θ, innovations and NIS always); the
+    # rotor adapter defaults to false: 44 states cost ~1 ms per message to encode
+    "publish_states": True,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -89,8 +93,14 @@ def _node_class():
             self.config = build_config(core)
             from ..estimation.ekf import ParameterEKF
             self.ekf = ParameterEKF(self.config)
-            # the actuator's second output is the position divided by the sensor scale α
-            self.alpha = float(getattr(getattr(self.ekf.model, "params", None), "alpha", 1.0))
+            # message -> y and command -> u by the preset's model kind (actuator | rotor);
+            # its topic/hardware_id defaults apply unless given explicitly
+            from .adapters import adapter_for
+            self.adapter = adapter_for(self.config, self.ekf)
+            overrides = getattr(self, "_parameter_overrides", {})
+            for k, v in self.adapter.defaults.items():
+                if k not in overrides:
+                    p[k] = v
             self._init_state()
             qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
@@ -116,6 +126,9 @@ def _node_class():
                       "hardware_id"):
                 if not isinstance(p[k], str) or not p[k]:
                     raise StartupError(f"parameter '{k}': expected a non-empty string, got {p[k]!r}")
+            if not isinstance(p["publish_states"], bool):
+                raise StartupError(f"parameter 'publish_states': expected true or false, "
+                                   f"got {p['publish_states']!r}")
             for k in ("qos_depth", "stats_window"):
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -154,8 +167,6 @@ def _node_class():
 
         # ------------------------------------------------------------ callbacks
         def on_measurement(self, msg):
-            from ..bagio.actuator_bag import _measurement
-
             t_ns = stamp_ns(msg.header.stamp)
             c = self.counts
             c["measurements"] += 1
@@ -184,13 +195,10 @@ def _node_class():
             self.last_meas_ns = t_ns
             if self.epoch_ns is None:   # as read_actuator_bag: time from the first measurement
                 self.epoch_ns = t_ns
-            n_m, s_m = _measurement(msg)
-            self.pending.append((t_ns, msg.header.stamp, (n_m, s_m / self.alpha), time.monotonic()))
+            self.pending.append((t_ns, msg.header.stamp, self.adapter.measurement(msg), time.monotonic()))
             self._drain()
 
         def on_command(self, msg):
-            from ..bagio.actuator_bag import _command
-
             t_ns = stamp_ns(msg.header.stamp)
             ts, vs = self.segs[-1]
             if ts and (ts[-1] - t_ns) / 1e9 > self.p["time_jump_threshold"]:
@@ -201,7 +209,7 @@ def _node_class():
             k = bisect.bisect_left(ts, t_ns)        # a repeat or reordering replaces the tail
             del ts[k:], vs[k:]
             ts.append(t_ns)
-            vs.append(_command(msg))
+            vs.append(self.adapter.command(msg))
             if len(ts) > 4 * self.p["qos_depth"]:
                 del ts[: 2 * self.p["qos_depth"]], vs[: 2 * self.p["qos_depth"]]
             self.last_cmd_arrival = time.monotonic()
@@ -278,7 +286,7 @@ def _node_class():
                 self._warn("held", f"no speed command arrived for the measurement at "
                                    f"{t_ns / 1e9:.6f} s: holding the one of {ts[k] / 1e9:.6f} s")
             u = vs[k]
-            if not math.isfinite(u):             # a malformed command: hold the last good one
+            if not self.adapter.valid(u):        # a malformed command: hold the last good one
                 if self.u_last is None:
                     c["no_command"] += 1
                     self._warn("nocmd", f"no valid speed command at or before {t_ns / 1e9:.6f} s")
@@ -290,7 +298,7 @@ def _node_class():
             t = (t_ns - self.epoch_ns) / 1e9
             t0 = time.perf_counter()
             try:
-                r = self.ekf.step(t, y, [u])
+                r = self.ekf.step(t, y, self.adapter.u_vector(u))
             except RejectedSample as e:
                 c["rejected"] += 1
                 self._warn("rej", f"rejected the measurement at {t_ns / 1e9:.6f} s: {e}")
@@ -304,6 +312,9 @@ def _node_class():
             if r.guard_tripped:
                 c["guard_trips"] += 1
                 self._warn("guard", "NIS divergence guard tripped: filter re-initialised")
+            if not self.p["publish_states"]:     # θ only (the detector's input)
+                nx = self.ekf.nx
+                r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
             self.pub.publish(encode_estimate(stamp, r, self.p["hardware_id"], epoch_ns=self.epoch_ns))
 
         # ------------------------------------------------------------ diagnostics

@@ -5,7 +5,10 @@ damped natural frequencies [Hz], damping ratios and whirl directions of the lowe
 modes; ``fdi rotor study [--json FILE] [--reduction guyan] [--no-ukf]`` runs the EKF/UKF study
 and prints its tables; ``fdi rotor make-bags [--out DIR] [--decimate 5]`` simulates the
 measured rotor, the unbalance change and the bearing stiffness drop and writes them as
-MCAP bags ``rotor_*`` (interface in ``docs/ROTOR.md``). Also ``python -m fdi_ros.tools.rotor``.
+MCAP bags ``rotor_*`` (interface in ``docs/ROTOR.md``); ``fdi rotor calibrate [--bags B …]
+[--margin 1.0] [--out config/rotor_detector.yaml]`` calibrates the rotor detector (unbalance:
+vector rule on θ_c, θ_s; bearing: windowed-NIS rule) on fault-free rotor bags and checks it on
+the shipped fault bags. Also ``python -m fdi_ros.tools.rotor``.
 """
 from __future__ import annotations
 
@@ -71,6 +74,62 @@ def _make_bags(argv) -> int:
     return 0
 
 
+def _calibrate(argv) -> int:
+    from ..bagio.actuator_bag import BagError
+    from ..bagio.rotor_bag import read_rotor_bag
+    from ..estimation.config import ConfigError
+    from ..evaluation.rotor_detect import (ROTOR_TEMPLATE, calibrate_rotor, rotor_detector_yaml,
+                                           run_rotor, summary)
+    from ..paramfile import ParamFileError, bag_path
+    from .common import fail, load_estimator
+
+    prog = "fdi rotor calibrate"
+    ap = argparse.ArgumentParser(prog=prog, description="calibrate the rotor detector on fault-free bags")
+    ap.add_argument("--estimator", default="rotor", help="estimator preset or YAML (default rotor)")
+    ap.add_argument("--bags", nargs="+", default=["rotor_measured"], help="fault-free rotor bags")
+    ap.add_argument("--margin", type=float, default=1.0, help="C = max x (1 + margin), default 1.0")
+    ap.add_argument("--check", nargs="*", default=["rotor_measured", "rotor_unbalance_change",
+                                                   "rotor_bearing_drop"],
+                    help="bags to run the calibrated detector on (report only)")
+    ap.add_argument("--out", default="config/rotor_detector.yaml")
+    a = ap.parse_args(argv)
+    if not a.margin >= 0:
+        ap.error("--margin must be >= 0")
+    try:
+        cfg = load_estimator(a.estimator)
+        data = [read_rotor_bag(_bag(b, bag_path)) for b in a.bags]
+    except (ConfigError, ParamFileError, FileNotFoundError, BagError) as e:
+        return fail(prog, str(e))
+    params, worst = calibrate_rotor(cfg, ROTOR_TEMPLATE, data, margin=a.margin)
+    text = rotor_detector_yaml(params, {
+        "estimator": cfg.preset, "fault-free bags": a.bags, "margin": a.margin,
+        "max alarmable statistic": {f: float(f"{v:.4g}") for f, (v, _) in worst.items()},
+        "floors": "vector rule C >= 5 (the seed's C); nis rule none"})
+    Path(a.out).write_text(text)
+    for f in params["faults"]:
+        print(f"{f}: rule {params[f]['rule']}, C = {params[f]['C']:.4g} "
+              f"(max fault-free statistic {worst[f][0]:.4g})")
+    print(f"wrote {a.out}")
+    for b in a.check:
+        try:
+            d = read_rotor_bag(_bag(b, bag_path))
+        except (FileNotFoundError, BagError) as e:
+            print(f"  {b}: skipped ({e})")
+            continue
+        parts = []
+        for f, v in summary(run_rotor(d, cfg, params)).items():
+            first = "none" if v["first_alarm"] is None else f"{v['first_alarm']:.4f} s"
+            parts.append(f"{f} first alarm {first} (alarm samples before/after 0.5 s: "
+                         f"{v['alarm_samples_before']}/{v['alarm_samples_after']})")
+        print(f"  {b}: " + "; ".join(parts))
+    return 0
+
+
+def _bag(name, bag_path):
+    p = Path(name)
+    return p if p.exists() else bag_path(name)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -84,7 +143,9 @@ def main(argv=None) -> int:
         return study_main(rest)
     if cmd == "make-bags":
         return _make_bags(rest)
-    print(f"fdi rotor: unknown subcommand {cmd!r} (modes, study, make-bags)", file=sys.stderr)
+    if cmd == "calibrate":
+        return _calibrate(rest)
+    print(f"fdi rotor: unknown subcommand {cmd!r} (modes, study, make-bags, calibrate)", file=sys.stderr)
     return 2
 
 

@@ -1,0 +1,162 @@
+"""Rotor fault detection offline: run estimator + detector over rotor bags, calibrate, score.
+
+``run_rotor(data, ekf_cfg, detector_params)`` feeds a :class:`~fdi_ros.bagio.rotor_bag.RotorData`
+(``read_rotor_bag``) through the same ``ParameterEKF`` and detector
+(:func:`fdi_ros.detection.joint.detector_from_dict`) the nodes use, sample by sample, with the
+filter time from the first measurement — what the estimator and detector nodes publish.
+``calibrate_rotor`` is the rotor's ``fdi calibrate``: it runs fault-free data with the alarms
+disabled (C = ∞), takes per fault the largest decision statistic after the rule's warm-up that
+could raise an alarm (the running minimum over ``on_count`` samples; inhibited samples do
+not count) and sets C = max × (1 + margin), but never below ``floor`` (the vector rule's
+floor is the seed's C = 5: on noise-free data the fault-free maximum is ~0.01 σ, and a
+threshold that small would alarm on any real noise). ``ROTOR_TEMPLATE`` is the shipped rule
+set: ``unbalance`` (vector rule on θ_c, θ_s) and ``bearing`` (NIS rule, inhibited by the
+unbalance rule).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+ROTOR_TEMPLATE = {
+    "hardware_id": "rotor",
+    "stale_timeout": 1.0,
+    "faults": ["unbalance", "bearing"],
+    "unbalance": {"rule": "vector", "param": ["theta_c", "theta_s"], "label": "unbalance",
+                  "unit": "kg m", "on_count": 3, "off_count": 20, "warn_fraction": 0.8,
+                  "warmup": 0.1},
+    "bearing": {"rule": "nis", "label": "bearing", "window": 20, "on_count": 80,
+                "off_count": 100, "warn_fraction": 0.8, "warmup": 0.25, "inhibit": ["unbalance"]},
+}
+FLOORS = {"vector": 5.0, "nis": 0.0}
+
+
+@dataclass
+class RotorRun:
+    t: np.ndarray
+    stamps: np.ndarray          # measurement stamps [ns]
+    stat: dict                  # fault -> (K,)
+    level: dict
+    active: dict
+    gated: dict
+    estimate: dict
+    sigma: dict
+    nis: np.ndarray
+    theta: np.ndarray           # (K, nθ)
+
+
+def run_rotor(data, ekf_cfg, detector, ekf=None) -> RotorRun:
+    """``detector``: detector parameters (a dict) or a built detector (reset here)."""
+    from ..detection.joint import detector_from_dict
+    from ..estimation.ekf import ParameterEKF
+
+    ekf = ekf or ParameterEKF(ekf_cfg)
+    ekf.reset()
+    det = detector_from_dict(detector) if isinstance(detector, dict) else detector
+    det.reset()
+    K = len(data.t)
+    faults = [r.fault for r in det.rules]
+    stat = {f: np.full(K, np.nan) for f in faults}
+    level = {f: np.zeros(K, int) for f in faults}
+    active = {f: np.zeros(K, bool) for f in faults}
+    gated = {f: np.zeros(K, bool) for f in faults}
+    est = {f: np.full(K, np.nan) for f in faults}
+    sig = {f: np.full(K, np.nan) for f in faults}
+    nis = np.full(K, np.nan)
+    theta = np.full((K, ekf.nt), np.nan)
+    for k in range(K):
+        r = ekf.step(float(data.t[k]), data.y[k], data.u[k])
+        nis[k] = r.nis
+        theta[k] = r.z[ekf.nx:]
+        e = {nm: (float(r.z[i]), float(r.sigma[i])) for i, nm in enumerate(r.names) if i >= ekf.nx}
+        for s in det.step(float(data.t[k]), e, r.nis):
+            stat[s.fault][k] = s.statistic
+            level[s.fault][k] = s.level
+            active[s.fault][k] = s.active
+            gated[s.fault][k] = s.gated
+            est[s.fault][k] = s.estimate
+            sig[s.fault][k] = s.sigma
+    stamps = data.t0_ns + np.round(np.asarray(data.t) * 1e9).astype(np.int64)
+    return RotorRun(np.asarray(data.t, float), stamps, stat, level, active, gated, est, sig, nis, theta)
+
+
+def alarmable_max(t, stat, gated, warmup: float, on_count: int) -> float:
+    """Largest value the statistic held for ``on_count`` consecutive samples after ``warmup``
+    (gated samples count as 0): the smallest threshold that raises no alarm."""
+    v = np.where(np.isfinite(stat) & ~gated, stat, 0.0)
+    w = v.copy()
+    for j in range(1, on_count):
+        w[j:] = np.minimum(w[j:], v[:-j])
+        w[:j] = 0.0
+    w = w[t - t[0] >= warmup]
+    return float(w.max()) if w.size else math.nan
+
+
+def calibrate_rotor(ekf_cfg, template: dict, fault_free, margin: float = 1.0, floors=None):
+    """→ (detector params with calibrated C, info {fault: (max statistic, where)})."""
+    from dataclasses import replace
+
+    from ..detection.joint import CompositeDetector, JointRule, rules_from_params
+
+    floors = dict(FLOORS if floors is None else floors)
+    params = _with_C(template, {f: 1.0 for f in template["faults"]})   # placeholder
+    rules = {r.fault: r for r in rules_from_params(params)}
+    disabled = CompositeDetector([replace(r, C=math.inf, h=math.inf) for r in rules.values()])
+    worst = {f: (0.0, None) for f in template["faults"]}
+    for data in fault_free:
+        rr = run_rotor(data, ekf_cfg, disabled)
+        for f, r in rules.items():
+            m = alarmable_max(rr.t, rr.stat[f], rr.gated[f], r.warmup, r.on_count)
+            if math.isfinite(m) and m >= worst[f][0]:
+                worst[f] = (m, getattr(data, "path", "?"))
+    C = {}
+    for f, r in rules.items():
+        floor = floors.get(r.rule, 0.0) if isinstance(r, JointRule) else 0.0
+        C[f] = max(worst[f][0] * (1.0 + margin), floor)
+    return _with_C(template, C), worst
+
+
+def _with_C(template: dict, C: dict) -> dict:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in template.items()}
+    for f, c in C.items():
+        out[f]["C"] = float(c)
+    return out
+
+
+def rotor_detector_yaml(params: dict, provenance: dict) -> str:
+    import yaml
+
+    p = {k: (dict(v) if isinstance(v, dict) else v) for k, v in params.items()}
+    for f in p["faults"]:
+        c = p[f]["C"]
+        p[f]["C"] = float(f"{c:.4g}")
+    head = ["# Rotor detector thresholds written by 'fdi rotor calibrate' (re-run it; see docs/ROTOR.md)."]
+    head += [f"# {k}: {v}" for k, v in provenance.items()]
+    return "\n".join(head) + "\n" + yaml.safe_dump({"/**/detector": {"ros__parameters": p}},
+                                                    sort_keys=False)
+
+
+def first_alarm(rr: RotorRun, fault: str):
+    k = np.flatnonzero(rr.active[fault])
+    return float(rr.t[k[0]]) if k.size else None
+
+
+def summary(rr: RotorRun, event_time: float = 0.5) -> dict:
+    """Per fault: first alarm time, ERROR samples before / after ``event_time``, max statistic."""
+    out = {}
+    for f in rr.stat:
+        pre = rr.t < event_time - 1e-12
+        out[f] = {"first_alarm": first_alarm(rr, f),
+                  "alarm_samples_before": int(rr.active[f][pre].sum()),
+                  "alarm_samples_after": int(rr.active[f][~pre].sum()),
+                  "max_stat_before": float(np.nanmax(np.where(rr.t[pre] >= 0.25, rr.stat[f][pre], np.nan)))
+                  if pre.any() else math.nan,
+                  "max_stat_after": float(np.nanmax(rr.stat[f][~pre])) if (~pre).any() else math.nan,
+                  "min_stat_after": float(np.nanmin(rr.stat[f][~pre][5:])) if (~pre).sum() > 5 else math.nan}
+    return out
+
+
+__all__ = ["ROTOR_TEMPLATE", "RotorRun", "run_rotor", "calibrate_rotor", "rotor_detector_yaml",
+           "alarmable_max", "summary", "first_alarm"]

@@ -1,0 +1,107 @@
+"""Message adapters of the estimator node: message → measurement vector y, command → input u.
+
+The estimator node pairs two ``sensor_msgs/JointState`` streams (measurements and known
+inputs) and feeds ``ParameterEKF.step(t, y, u)``. What the messages mean depends on the
+system the preset models; the adapter is chosen by the preset's model kind
+(:func:`adapter_for`):
+
+- :class:`ActuatorAdapter` (models ``soft``, ``linear``, …): ``actuator/joint_states``
+  → ``y = [n_m, s_m/α]`` (``velocity[motor]``, ``position[servo]``), ``actuator/speed_command``
+  → ``u = [n_ref]`` (``velocity[motor]``); ``hardware_id`` ``industrial_actuator``. This is
+  exactly what the node did before the adapters existed (``bagio.actuator_bag``).
+- :class:`RotorAdapter` (model ``rotor``): ``rotor/displacements`` → ``y`` = ``position`` of
+  the model's measured DOFs, taken **by name** (``[n3_y, n3_z, n9_y, n9_z]`` for the shipped
+  preset; a missing name or a wrongly sized message gives NaN, which the node rejects);
+  ``rotor/shaft`` → ``u = Ω²[cos Ωt, sin Ωt]`` from ``position[0]`` = shaft angle and
+  ``velocity[0]`` = Ω (:func:`fdi_ros.bagio.rotor_bag.shaft_input`, the same function the
+  offline reader uses, so the node reproduces ``read_rotor_bag`` bit for bit);
+  ``hardware_id`` ``rotor``.
+
+``command()`` returns the value stored in the node's command timeline; ``valid()`` says
+whether it is usable (a malformed one is replaced by the last valid one, as offline) and
+``u_vector()`` turns it into the EKF input. The topic and hardware_id defaults apply only
+when the node's parameters do not set them. ROS-free (duck-typed on the message fields).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class ActuatorAdapter:
+    kind = "actuator"
+    defaults = {"measurement_topic": "actuator/joint_states",
+                "command_topic": "actuator/speed_command",
+                "hardware_id": "industrial_actuator"}
+
+    def __init__(self, ekf):
+        # the actuator's second output is the position divided by the sensor scale α
+        self.alpha = float(getattr(getattr(ekf.model, "params", None), "alpha", 1.0))
+
+    def measurement(self, msg):
+        from ..bagio.actuator_bag import _measurement
+
+        n_m, s_m = _measurement(msg)
+        return (n_m, s_m / self.alpha)
+
+    def command(self, msg):
+        from ..bagio.actuator_bag import _command
+
+        return _command(msg)
+
+    @staticmethod
+    def valid(u) -> bool:
+        return math.isfinite(u)
+
+    @staticmethod
+    def u_vector(u):
+        return [u]
+
+
+class RotorAdapter:
+    kind = "rotor"
+    defaults = {"measurement_topic": "rotor/displacements",
+                "command_topic": "rotor/shaft",
+                "hardware_id": "rotor",
+                "publish_states": False}
+
+    def __init__(self, ekf):
+        self.names = tuple(ekf.model.output_names)
+        self._index = {}          # msg.name tuple -> indices of the measured DOFs (or None)
+
+    def measurement(self, msg):
+        names = tuple(msg.name)
+        idx = self._index.get(names, False)
+        if idx is False:
+            try:
+                idx = [names.index(n) for n in self.names]
+            except ValueError:
+                idx = None
+            if len(self._index) < 16:
+                self._index[names] = idx
+        pos = msg.position
+        if idx is None or len(pos) != len(names):
+            return (math.nan,) * len(self.names)
+        return tuple(float(pos[i]) for i in idx)
+
+    def command(self, msg):
+        from ..bagio.rotor_bag import shaft_input
+
+        if len(msg.position) < 1 or len(msg.velocity) < 1:
+            return (math.nan, math.nan)
+        u = shaft_input(float(msg.position[0]), float(msg.velocity[0]))
+        return (float(u[0]), float(u[1]))
+
+    @staticmethod
+    def valid(u) -> bool:
+        return all(math.isfinite(v) for v in u)
+
+    @staticmethod
+    def u_vector(u):
+        return np.asarray(u, float)
+
+
+def adapter_for(config, ekf):
+    """The adapter for an :class:`~fdi_ros.estimation.config.EKFConfig`'s model kind."""
+    return RotorAdapter(ekf) if config.model == "rotor" else ActuatorAdapter(ekf)
