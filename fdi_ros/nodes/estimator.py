@@ -4,7 +4,8 @@ Parameters are the ``ros__parameters`` of an estimator YAML (``config/ekf_*.yaml
 to :meth:`EKFConfig.from_dict` and validated at start-up; the shipped file named by
 ``preset`` supplies defaults for keys not given) plus the node-level keys in
 ``NODE_PARAMS``. It subscribes ``actuator/joint_states`` and ``actuator/speed_command``
-(relative names) and pairs each measurement with the command of the same or latest earlier
+(relative names; for a ``rotor`` preset ``rotor/displacements`` and ``rotor/shaft``: the
+message → y / command → u mapping is chosen by the model kind, ``adapters.py``) and pairs each measurement with the command of the same or latest earlier
 stamp: a measurement waits in a queue until a command stamped at or after it has arrived
 (the two topics are separate DDS streams, so the command of the same stamp may arrive just
 after the measurement), or, if the command stream falls silent for ``pairing_timeout``
