@@ -213,6 +213,27 @@ def _measurement(msg):
     return (n_m, s_m)
 
 
+def measurement_problem(msg) -> str | None:
+    """Why a joint_states message gives no usable measurement, in words (None if it does):
+    a missing name, arrays not matching the names, a non-finite value. Names may come in
+    any order: values are picked by name (``velocity[motor]``, ``position[servo]``)."""
+    names = list(msg.name)
+    for need in ("motor", "servo"):
+        if need not in names:
+            return f"no '{need}' in name {names}"
+    for field in ("velocity", "position"):
+        n = len(getattr(msg, field))
+        if n != len(names):
+            return f"{field} has {n} values for {len(names)} names {names}"
+    n_m = float(msg.velocity[names.index("motor")])
+    s_m = float(msg.position[names.index("servo")])
+    if not math.isfinite(n_m):
+        return f"velocity[motor] is {n_m}"
+    if not math.isfinite(s_m):
+        return f"position[servo] is {s_m}"
+    return None
+
+
 def _command(msg):
     names = list(msg.name)
     vel = np.asarray(msg.velocity, float)

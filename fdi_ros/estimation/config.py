@@ -97,6 +97,10 @@ class EKFConfig:
     #: NIS divergence guard: mean NIS over ``guard_window`` samples above this → reset (0 = off)
     guard_nis: float = 0.0
     guard_window: int = 50
+    #: longest interval [s] the filter predicts across; a later sample raises
+    #: :class:`~fdi_ros.estimation.ekf.TimeGap` (a stamp far in the future must not make the
+    #: filter integrate over hours, or freeze it for minutes). 0 = no limit
+    max_gap: float = 1.0
     #: bounds on θ (estimate projection after each update, e.g. a passive load Q_l >= 0)
     theta_min: np.ndarray | None = None
     theta_max: np.ndarray | None = None
@@ -118,7 +122,7 @@ class EKFConfig:
         known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
                  "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
                  "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max",
-                 "backend"}
+                 "backend", "max_gap"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown estimator parameter(s) {unknown}")
@@ -167,6 +171,9 @@ class EKFConfig:
         gw = d.get("guard_window", 50)
         if isinstance(gw, bool) or not isinstance(gw, int) or gw < 1:
             raise ConfigError(f"guard_window: must be an integer >= 1, got {gw!r}")
+        mg = d.get("max_gap", 1.0)
+        if isinstance(mg, bool) or not isinstance(mg, (int, float)) or not (mg >= 0 and np.isfinite(mg)):
+            raise ConfigError(f"max_gap: must be a number of seconds >= 0 (0 = no limit), got {mg!r}")
         bounds = {}
         for key, default in (("theta_min", -np.inf), ("theta_max", np.inf)):
             v = d.get(key)
@@ -214,6 +221,7 @@ class EKFConfig:
             plant=dict(plant),
             guard_nis=float(gn),
             guard_window=int(gw),
+            max_gap=float(mg),
             backend=str(backend),
         )
 

@@ -35,6 +35,11 @@ class RejectedSample(ValueError):
     """A sample the filter refuses (non-finite, wrong size, time not increasing)."""
 
 
+class TimeGap(RejectedSample):
+    """A sample more than ``EKFConfig.max_gap`` after the previous one: the filter does not
+    predict across it (the caller decides: drop it as an outlier or reset onto it)."""
+
+
 @dataclass
 class StepResult:
     t: float
@@ -241,8 +246,18 @@ class ParameterEKF:
         from ``t`` on. Predicts with the previous command over the interval, then updates.
 
         Raises :class:`RejectedSample` (filter untouched) for non-finite or wrongly sized
-        data or a time that does not increase.
+        data or a time that does not increase, and :class:`TimeGap` for a time more than
+        ``config.max_gap`` after the previous one.
         """
+        if self.t is not None and self.config.max_gap > 0:
+            try:
+                gap = float(t) - self.t
+            except (TypeError, ValueError):
+                raise RejectedSample(f"time stamp {t!r} is not a number") from None
+            if gap > self.config.max_gap:
+                raise TimeGap(f"time stamp {float(t):.6f} s is {gap:.6g} s after the previous one "
+                              f"({self.t:.6f} s), more than max_gap {self.config.max_gap:g} s: "
+                              f"not predicted across")
         if self._fast is not None:  # compiled path (config.backend), same semantics
             res = self._fast.step(t, y, u)
             if res is not None:

@@ -13,8 +13,12 @@ seconds (steady clock), it is paired with the latest earlier command ("held", co
 warned). Each accepted measurement yields one ``fdi/estimate`` message stamped with the
 measurement stamp (encoding in ``_common``). Repeated and slightly out-of-order stamps are
 dropped and counted; a jump back by more than ``time_jump_threshold`` (a looped bag) resets
-the filter; NaN or wrongly sized data is rejected and counted. Its own status goes to
-``/diagnostics``; ``~/reset`` (std_srvs/Trigger) restarts the filter.
+the filter; a stamp more than ``max_gap`` (EKF parameter) ahead is held: dropped if the
+stream returns to the old timeline, a filter reset onto it if it continues there; NaN or
+wrongly sized data is rejected and counted with the reason; gaps in the stamps (messages
+lost upstream or dropped by QoS) are counted and the filter predicts across them. Its own
+status goes to ``/diagnostics`` (ERROR when the NIS divergence guard re-initialised the
+filter); ``~/reset`` (std_srvs/Trigger) restarts the filter.
 """
 from __future__ import annotations
 
@@ -151,7 +155,11 @@ def _node_class():
             self.u_last = None           # last valid command used (held if one is malformed)
             self.counts = dict(measurements=0, processed=0, rejected=0, out_of_order=0,
                                duplicates=0, time_jump_resets=0, service_resets=0,
-                               guard_trips=0, commands_held=0, no_command=0)
+                               guard_trips=0, commands_held=0, no_command=0,
+                               future_stamps=0, gaps=0, missing_samples=0)
+            self.future = []             # measurements after a forward jump > max_gap, held
+            self.last_problem = ""       # the latest reason a sample was not used
+            self._why = {}               # t_ns -> why a malformed measurement is malformed
             self._reported = dict(self.counts)
             w = self.p["stats_window"]
             self.stamps = deque(maxlen=w)
@@ -193,11 +201,70 @@ def _node_class():
                     self.segs.popleft()
                 else:
                     self.segs[0] = ([], [])
+            entry = (t_ns, msg.header.stamp, self.adapter.measurement(msg), time.monotonic())
+            if not all(math.isfinite(v) for v in entry[2]):
+                if len(self._why) > 1000:
+                    self._why.clear()
+                self._why[t_ns] = self._problem(msg)
+            if self._forward_jump(entry):
+                return
+            T_ns = self.config.sample_time * 1e9
+            if last is not None and t_ns > last and t_ns - last >= 1.5 * T_ns:
+                c["gaps"] += 1                    # samples lost upstream or dropped by QoS
+                c["missing_samples"] += int(round((t_ns - last) / T_ns)) - 1
+                self._warn("gap", f"gap in measurement stamps: {last / 1e9:.6f} s -> "
+                                  f"{t_ns / 1e9:.6f} s; the filter predicts across it")
             self.last_meas_ns = t_ns
             if self.epoch_ns is None:   # as read_actuator_bag: time from the first measurement
                 self.epoch_ns = t_ns
-            self.pending.append((t_ns, msg.header.stamp, self.adapter.measurement(msg), time.monotonic()))
+            self.pending.append(entry)
             self._drain()
+
+        def _problem(self, msg):
+            if getattr(self.adapter, "kind", "") == "actuator":
+                from ..bagio.actuator_bag import measurement_problem
+                why = measurement_problem(msg)
+                if why:
+                    return why
+            return (f"NaN/inf or missing values (name {list(msg.name)}, {len(msg.position)} "
+                    f"positions, {len(msg.velocity)} velocities)")
+
+        def _forward_jump(self, entry) -> bool:
+            """A stamp more than ``max_gap`` after the previous one is held, not predicted
+            across: dropped (``future_stamps``) if the next measurement returns to the old
+            timeline, or, if the next one continues from it, the filter resets onto the new
+            timeline (``time_jump_resets``) starting at the held one. True when handled."""
+            gap_ns = self.config.max_gap * 1e9
+            t_ns, last, c = entry[0], self.last_meas_ns, self.counts
+            fut = self.future
+            if gap_ns <= 0 or last is None or t_ns - last <= gap_ns:
+                if fut:
+                    c["future_stamps"] += len(fut)
+                    self.last_problem = (f"dropped a measurement stamped {fut[0][0] / 1e9:.6f} s, "
+                                         f"{(fut[0][0] - last) / 1e9:.6g} s after the previous one "
+                                         f"(> max_gap {self.config.max_gap:g} s)")
+                    self._warn("future", self.last_problem)
+                    fut.clear()
+                return False
+            if fut and 0 < t_ns - fut[-1][0] <= gap_ns:
+                c["time_jump_resets"] += 1
+                self.get_logger().warning(
+                    f"time jumped ahead from {last / 1e9:.3f} s to {fut[0][0] / 1e9:.3f} s "
+                    f"(> max_gap {self.config.max_gap:g} s) and continues there: filter reset")
+                self._drain(force=True)
+                self._reset_filter()
+                held = list(fut) + [entry]
+                fut.clear()
+                self.epoch_ns = held[0][0]
+                self.last_meas_ns = t_ns
+                self.pending.extend(held)
+                self._drain()
+                return True
+            if fut:
+                c["future_stamps"] += len(fut)
+                fut.clear()
+            fut.append(entry)
+            return True
 
         def on_command(self, msg):
             t_ns = stamp_ns(msg.header.stamp)
@@ -249,6 +316,7 @@ def _node_class():
             self.epoch_ns = None
             self.u_last = None
             self.pending.clear()
+            self._why.clear()
 
         # ------------------------------------------------------------ processing
         def _drain(self, check_timeout=False, force=False):
@@ -302,7 +370,9 @@ def _node_class():
                 r = self.ekf.step(t, y, self.adapter.u_vector(u))
             except RejectedSample as e:
                 c["rejected"] += 1
-                self._warn("rej", f"rejected the measurement at {t_ns / 1e9:.6f} s: {e}")
+                why = self._why.pop(t_ns, None) or str(e)
+                self.last_problem = f"rejected the measurement at {t_ns / 1e9:.6f} s: {why}"
+                self._warn("rej", self.last_problem)
                 return
             dt = time.perf_counter() - t0
             self.compute.append(dt)
@@ -312,7 +382,10 @@ def _node_class():
             c["processed"] += 1
             if r.guard_tripped:
                 c["guard_trips"] += 1
-                self._warn("guard", "NIS divergence guard tripped: filter re-initialised")
+                self.last_problem = (f"NIS divergence guard tripped at {t_ns / 1e9:.6f} s (mean NIS "
+                                     f"over {self.config.guard_window} samples > "
+                                     f"{self.config.guard_nis:g}): filter re-initialised")
+                self._warn("guard", self.last_problem)
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
@@ -331,8 +404,14 @@ def _node_class():
             nis_mean = sum(self.nis) / len(self.nis) if self.nis else math.nan
             comp = sum(self.compute) / len(self.compute) if self.compute else math.nan
             problems = [k for k in ("rejected", "out_of_order", "duplicates", "commands_held",
-                                    "no_command", "guard_trips") if new[k]]
-            if problems:
+                                    "no_command", "future_stamps", "gaps", "missing_samples")
+                        if new[k]]
+            if new["guard_trips"]:
+                level = DiagnosticStatus.ERROR
+                msg = (f"filter diverged: NIS divergence guard tripped {new['guard_trips']} time(s) "
+                       f"since last report (mean NIS over {self.config.guard_window} samples > "
+                       f"{self.config.guard_nis:g}); filter re-initialised")
+            elif problems:
                 level = DiagnosticStatus.WARN
                 msg = "since last report: " + ", ".join(f"{new[k]} {k.replace('_', ' ')}" for k in problems)
             elif c["processed"] == 0:
@@ -346,7 +425,8 @@ def _node_class():
                       ("nis_mean", nis_mean), ("nis_last", self.nis[-1] if self.nis else math.nan),
                       ("compute_ms_mean", comp * 1e3), ("compute_ms_max", self.compute_max * 1e3),
                       ("estimate_subscribers", str(self.pub.get_subscription_count())),
-                      ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan)]
+                      ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan),
+                      ("last_problem", self.last_problem)]
             st = DiagnosticStatus(level=level, name=f"{status_prefix(self)}: filter",
                                   hardware_id=self.p["hardware_id"], message=msg,
                                   values=key_values(pairs))
