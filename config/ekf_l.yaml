@@ -1,7 +1,7 @@
 # EKF-L tuned for this benchmark: linear model (3 states [i2, n_m, s0]) + theta = [f_a, f_s].
 # Same derivation as ekf_nl.yaml: R from the true noise, the held speed-demand noise through
 # the exact ZOH input map, Q1 for the rigid-gear/no-friction model error on n_m, small P0.
-estimator:
+/**/estimator:
   ros__parameters:
     preset: ekf_l
     model: linear
@@ -16,3 +16,4 @@ estimator:
     substeps: 4
     q_discretization: euler
     input_noise_std: 1.0
+    backend: auto        # compiled step (numba) when installed; identical to numpy to 1e-9

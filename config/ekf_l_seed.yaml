@@ -1,6 +1,6 @@
 # EKF-L with the seed's tuning, exactly (Walker & Huang 1994, p. 483-484), small signals.
 # Linear model (3 states [i2, n_m, s0]) + theta = [f_a, f_s].
-estimator:
+/**/estimator:
   ros__parameters:
     preset: ekf_l_seed
     model: linear

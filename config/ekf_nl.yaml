@@ -9,7 +9,7 @@
 #    and the kinematic positions are exact (1e-6).
 #  - P0: the plant starts at rest with known states (small), f_a prior sigma 0.1 A, f_s 1 mrad.
 #  - Q2 keeps the seed's pseudonoise rule (1 sigma/step = 0.2 x fault size); decay as the seed.
-estimator:
+/**/estimator:
   ros__parameters:
     preset: ekf_nl
     model: soft
@@ -24,3 +24,4 @@ estimator:
     substeps: 20
     q_discretization: euler
     input_noise_std: 1.0
+    backend: auto        # compiled step (numba) when installed; identical to numpy to 1e-9

@@ -1,6 +1,6 @@
 # EKF-NL with the seed's tuning, exactly (Walker & Huang 1994, p. 483-484), small signals.
 # Soft nonlinear model (6 states [n_f, i2, n_m, n_l, s0, s_l]) + theta = [f_a, f_s].
-estimator:
+/**/estimator:
   ros__parameters:
     preset: ekf_nl_seed
     model: soft

@@ -123,6 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=0)
+    ap.add_argument("--markdown", action="store_true", help="also print a Markdown results table")
     ap.add_argument("--backend", choices=("numpy", "numba", "auto"),
                     help="EKF backend (default: the preset's; numba = compiled fast path, "
                          "equal to numpy to 1e-9)")
@@ -162,7 +163,30 @@ def main(argv=None) -> int:
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results}, fh, indent=2)
+    if a.markdown:
+        print(markdown_table(cfg.preset, results))
     return rc
+
+
+def markdown_table(preset: str, results: dict) -> str:
+    rows = [f"| {preset}, bag | current fault: detected (delay) | alarms | FA / wrong-iso samples "
+            f"| sensor fault: detected (delay) | alarms | FA / wrong-iso samples |",
+            "|---|---|---|---|---|---|---|"]
+    for b, r in results.items():
+        if "error" in r:
+            rows.append(f"| {b} | error: {r['error']} | | | | | |")
+            continue
+        cells = [str(b)]
+        for f in FAULT_KEYS:
+            s = r["faults"][f]
+            if s["present"]:
+                cells.append(f"{s['first_detection']:.2f} s ({s['delay']:.2f} s)" if s["detected"] else "missed")
+            else:
+                cells.append("absent")
+            cells.append(", ".join(f"{x:.2f}–{y:.2f}" for x, y in s["alarms"]) or "none")
+            cells.append(f"{s['false_alarm_samples']} / {s['wrong_isolation_samples']}")
+        rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 if __name__ == "__main__":

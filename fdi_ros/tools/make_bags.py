@@ -35,6 +35,19 @@ def scenarios(sets, seeds, variants: bool, fault_free: bool, first_seed: int = 0
     return out
 
 
+def hard_cases(sets, seeds: int = 1, first_seed: int = 0):
+    """The same-sign cases: a current fault of the load's sign (F_a < 0 beside the usual
+    load) and a load that assists (Q_l < 0) beside the usual positive current fault."""
+    out = []
+    for n in sets:
+        for seed in range(first_seed, first_seed + seeds):
+            base = data_set(n, seed=seed)
+            sfx = "" if seeds == 1 and not first_seed else f"_seed{seed}"
+            out.append(base.with_(name=f"set{n}_negfa{sfx}", F_a=-base.F_a))
+            out.append(base.with_(name=f"set{n}_negload{sfx}", Q_l=-base.Q_l))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="fdi make-bags", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bags", help="output directory (default: bags)")
@@ -43,6 +56,9 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--variants", action="store_true", help="randomise faults, load, reference")
     ap.add_argument("--no-fault-free", action="store_true", help="skip the fault-free twins")
+    ap.add_argument("--hard-cases", action="store_true",
+                    help="write the same-sign cases instead: negative current fault beside the usual "
+                         "load (set<n>_negfa) and an assisting load (set<n>_negload)")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--force", action="store_true", help="replace existing bags")
     a = ap.parse_args(argv)
@@ -53,7 +69,10 @@ def main(argv=None) -> int:
         return 2
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    scs = scenarios(sets, a.seeds, a.variants, not a.no_fault_free, a.first_seed)
+    if a.hard_cases:
+        scs = hard_cases(sets, a.seeds, a.first_seed)
+    else:
+        scs = scenarios(sets, a.seeds, a.variants, not a.no_fault_free, a.first_seed)
     # simulate in batches sharing model kind (vectorised over seeds)
     by_kind: dict = {}
     for s in scs:
