@@ -14,7 +14,9 @@ system the preset models; the adapter is chosen by the preset's model kind
   preset; a missing name or a wrongly sized message gives NaN, which the node rejects);
   ``rotor/shaft`` → ``u = Ω²[cos Ωt, sin Ωt]`` from ``position[0]`` = shaft angle and
   ``velocity[0]`` = Ω (:func:`fdi_ros.bagio.rotor_bag.shaft_input`, the same function the
-  offline reader uses, so the node reproduces ``read_rotor_bag`` bit for bit);
+  offline reader uses, so the node reproduces ``read_rotor_bag`` bit for bit), the angle
+  advanced by Ω·(t_meas − t_shaft) when the paired shaft message is older than the
+  measurement (a lost or late key-phasor message);
   ``hardware_id`` ``rotor``.
 
 ``command()`` returns the value stored in the node's command timeline; ``valid()`` says
@@ -55,8 +57,8 @@ class ActuatorAdapter:
         return math.isfinite(u)
 
     @staticmethod
-    def u_vector(u):
-        return [u]
+    def u_vector(u, t_ns=None):
+        return [u]   # the speed command is held until the next one (ZOH), as offline
 
 
 class RotorAdapter:
@@ -86,20 +88,28 @@ class RotorAdapter:
         return tuple(float(pos[i]) for i in idx)
 
     def command(self, msg):
-        from ..bagio.rotor_bag import shaft_input
-
         if len(msg.position) < 1 or len(msg.velocity) < 1:
-            return (math.nan, math.nan)
-        u = shaft_input(float(msg.position[0]), float(msg.velocity[0]))
-        return (float(u[0]), float(u[1]))
+            return (math.nan, math.nan, 0)
+        st = msg.header.stamp
+        return (float(msg.position[0]), float(msg.velocity[0]),
+                int(st.sec) * 1_000_000_000 + int(st.nanosec))
 
     @staticmethod
     def valid(u) -> bool:
-        return all(math.isfinite(v) for v in u)
+        return math.isfinite(u[0]) and math.isfinite(u[1])
 
     @staticmethod
-    def u_vector(u):
-        return np.asarray(u, float)
+    def u_vector(u, t_ns=None):
+        """u at the measurement stamp: the key-phasor angle advanced by Ω·(t − t_shaft).
+        A held shaft message (lost or late) must not lag the rotating force by Ω·Δt (3° per
+        missing 2 kHz sample); with the shaft stamped as the measurement (the bags) the
+        advance is exactly 0 and u equals ``read_rotor_bag``'s."""
+        from ..bagio.rotor_bag import shaft_input
+
+        angle, omega, st = u
+        if t_ns is not None and t_ns != st:
+            angle = angle + omega * ((t_ns - st) / 1e9)
+        return shaft_input(angle, omega)
 
 
 def adapter_for(config, ekf):

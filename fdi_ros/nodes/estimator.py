@@ -367,7 +367,7 @@ def _node_class():
             t = (t_ns - self.epoch_ns) / 1e9
             t0 = time.perf_counter()
             try:
-                r = self.ekf.step(t, y, self.adapter.u_vector(u))
+                r = self.ekf.step(t, y, self.adapter.u_vector(u, t_ns))
             except RejectedSample as e:
                 c["rejected"] += 1
                 why = self._why.pop(t_ns, None) or str(e)
