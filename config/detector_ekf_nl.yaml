@@ -1,11 +1,11 @@
 # Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it).
 # estimator: ekf_nl
-# rule: rebase
-# runs: 24 (fault-free sets [1, 2, 3, 4], seeds 1000..1002, 3 variants per set)
+# rules: detector_rules
+# runs: 80 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, 10 variants per set)
 # margin: 0.1
-# max statistic: {'actuator_current': 6.8934, 'position_sensor': 2.1032}
-# worst run: {'actuator_current': 'set1_cal1_nofault', 'position_sensor': 'set3_nofault'}
-detector:
+# max statistic: {'actuator_current': 1.5389, 'position_sensor': 1.8614}
+# worst run: {'actuator_current': 'set1_nofault', 'position_sensor': 'set4_cal4_nofault'}
+/**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
     stale_timeout: 1.0
@@ -16,23 +16,25 @@ detector:
       param: f_a
       label: actuator current
       unit: A
-      rule: rebase
-      on_count: 1
-      off_count: 1
+      rule: threshold
+      on_count: 3
+      off_count: 3
       warn_fraction: 0.8
-      C: 7.5827
-      nis_gate: 40.0
+      C: 1.6928
+      direction: 1
       hold: 3
-      tau: 0.0
+      nis_gate: 20.0
+      warmup: 0.1
     position_sensor:
       param: f_s
       label: position sensor
       unit: rad
-      rule: rebase
-      on_count: 1
-      off_count: 1
+      rule: threshold
+      on_count: 2
+      off_count: 2
       warn_fraction: 0.8
-      C: 2.3135
-      nis_gate: 40.0
+      C: 2.0476
+      direction: 0
       hold: 3
-      tau: 0.0
+      nis_gate: 40.0
+      warmup: 0.1

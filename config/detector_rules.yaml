@@ -3,7 +3,7 @@
 #    negative current bias; a positive current fault does not), alarm starts blocked for
 #    'hold' samples after a NIS above nis_gate (innovations the fault model cannot explain:
 #    reference steps into saturation, load steps), 3 consecutive exceedances to raise.
-#  position_sensor: two-sided NIS-aware change test (rebase), see README.
+#  position_sensor: two-sided threshold with the same NIS gate, 2 consecutive exceedances.
 /**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
@@ -19,7 +19,8 @@
       off_count: 3
     position_sensor:
       param: f_s
-      rule: rebase
+      rule: threshold
       nis_gate: 40.0
       hold: 3
-      tau: 0.0
+      on_count: 2
+      off_count: 2
