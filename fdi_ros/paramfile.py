@@ -28,7 +28,10 @@ def load_params(path, node: str) -> dict:
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ParamFileError(f"parameter file {path} is not valid YAML: {e}") from None
+        where = getattr(e, "problem_mark", None)
+        at = f" (line {where.line + 1}, column {where.column + 1})" if where is not None else ""
+        what = " ".join(str(getattr(e, "problem", None) or e).split())
+        raise ParamFileError(f"parameter file {path} is not valid YAML{at}: {what}") from None
     if not isinstance(doc, dict):
         raise ParamFileError(f"parameter file {path}: expected a map of node names")
     out: dict = {}

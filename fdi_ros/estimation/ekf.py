@@ -35,6 +35,10 @@ class RejectedSample(ValueError):
     """A sample the filter refuses (non-finite, wrong size, time not increasing)."""
 
 
+class FilterOverflow(RejectedSample):
+    """Finite but absurd data overflowed the estimate or P: the filter was re-initialised."""
+
+
 class TimeGap(RejectedSample):
     """A sample more than ``EKFConfig.max_gap`` after the previous one: the filter does not
     predict across it (the caller decides: drop it as an outlier or reset onto it)."""
@@ -246,9 +250,19 @@ class ParameterEKF:
         from ``t`` on. Predicts with the previous command over the interval, then updates.
 
         Raises :class:`RejectedSample` (filter untouched) for non-finite or wrongly sized
-        data or a time that does not increase, and :class:`TimeGap` for a time more than
-        ``config.max_gap`` after the previous one.
+        data or a time that does not increase, :class:`TimeGap` for a time more than
+        ``config.max_gap`` after the previous one, and :class:`FilterOverflow` when finite
+        but absurd data (e.g. a command of 1e300) overflows the estimate or P: the filter
+        is then re-initialised (it restarts at the next sample) instead of being stuck.
         """
+        res = self._step(t, y, u)
+        if not (np.isfinite(res.nis) and np.all(np.isfinite(self.z)) and np.all(np.isfinite(self.P))):
+            self.reset()
+            raise FilterOverflow("the sample overflows the filter (estimate or covariance not "
+                                 "finite: absurd measurement or command): filter re-initialised")
+        return res
+
+    def _step(self, t: float, y, u) -> StepResult:
         if self.t is not None and self.config.max_gap > 0:
             try:
                 gap = float(t) - self.t
