@@ -170,6 +170,8 @@ def _node_class():
 
         def _warn(self, key, text, period=2.0):
             now = time.monotonic()
+            if len(self._warned) > 200:
+                self._warned.clear()
             if now - self._warned.get(key, -1e9) >= period:
                 self._warned[key] = now
                 self.get_logger().warning(text)
@@ -372,7 +374,7 @@ def _node_class():
                 c["rejected"] += 1
                 why = self._why.pop(t_ns, None) or str(e)
                 self.last_problem = f"rejected the measurement at {t_ns / 1e9:.6f} s: {why}"
-                self._warn("rej", self.last_problem)
+                self._warn("rej:" + why, self.last_problem)   # each distinct reason logged
                 return
             dt = time.perf_counter() - t0
             self.compute.append(dt)
