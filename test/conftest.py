@@ -63,3 +63,7 @@ def ros_env():
 def ros_module_env():
     with claim_domain() as dom, _env(dom) as env:
         yield env
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "soak: long soak test (run with FDI_SOAK=1, see docs/RELIABILITY.md)")
