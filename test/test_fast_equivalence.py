@@ -3,7 +3,7 @@
 For EKF-L and EKF-NL (shipped presets) on bags/set1..set4, estimate z, σ, innovation and NIS
 of every sample agree to 1e-9: z, σ and the innovation relative to each component's range
 over the run, NIS to 1e-9·(1 + NIS) (1e-7 for the non-shipped Van Loan variant of EKF-NL,
-whose plain computation is itself ill-conditioned). Also: the default backend is the plain path, the
+whose plain computation is itself ill-conditioned). Also: the EKFConfig default backend is the plain path (the shipped tuned presets say auto), the
 rejection errors are the same, bounds on θ (plain update) and the NIS guard still work.
 """
 from __future__ import annotations
@@ -49,8 +49,7 @@ def bags():
 
 @pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
 def test_fast_equals_plain_on_shipped_bags(preset, bags):
-    cfg = load_estimator(preset)
-    assert cfg.backend == "numpy"
+    cfg = dataclasses.replace(load_estimator(preset), backend="numpy")
     plain = ParameterEKF(cfg)
     assert plain._fast is None
     fast = ParameterEKF(dataclasses.replace(cfg, backend="numba"))
@@ -67,7 +66,7 @@ def test_fast_van_loan_and_plain_integrators(preset, bags):
     t, Y, U = bags["set3"]
     for kw in ({"q_discretization": "van_loan"}, {"input_noise_std": 0.0},
                {"integrator": "euler", "substeps": 50}):
-        cfg = dataclasses.replace(load_estimator(preset), **kw)
+        cfg = dataclasses.replace(load_estimator(preset), backend="numpy", **kw)
         a = _run(ParameterEKF(cfg), t[:150], Y[:150], U[:150])
         b = _run(ParameterEKF(dataclasses.replace(cfg, backend="numba")), t[:150], Y[:150], U[:150])
         # Van Loan on the stiff soft model at rest exponentiates -F·Δt (e^{20.6} ≈ 1e9) and
@@ -79,7 +78,7 @@ def test_fast_van_loan_and_plain_integrators(preset, bags):
 
 def test_fast_rejections_and_bounds(bags):
     t, Y, U = bags["set4"]
-    cfg = load_estimator("ekf_nl")
+    cfg = dataclasses.replace(load_estimator("ekf_nl"), backend="numpy")
     plain, fast = ParameterEKF(cfg), ParameterEKF(dataclasses.replace(cfg, backend="numba"))
     for e in (plain, fast):
         e.step(0.0, Y[0], U[0])
@@ -108,7 +107,7 @@ def test_fast_rejections_and_bounds(bags):
 
 def test_fast_guard_and_backend_option(bags):
     t, Y, U = bags["set3"]
-    cfg = dataclasses.replace(load_estimator("ekf_nl"), guard_nis=1.5, guard_window=5)
+    cfg = dataclasses.replace(load_estimator("ekf_nl"), backend="numpy", guard_nis=1.5, guard_window=5)
     a = [ParameterEKF(cfg).step, ParameterEKF(dataclasses.replace(cfg, backend="numba")).step]
     ra = [[f(float(t[k]), Y[k], U[k]) for k in range(len(t))] for f in a]
     trips = [[r.guard_tripped for r in rr] for rr in ra]
