@@ -400,3 +400,25 @@ def test_detector_restart_mid_replay_no_false_alarms(ros_env, tmp_path):
         for p in procs.values():
             p.stop()
         lis.close()
+
+
+# ----------------------------------------------------------------------------- node start-up
+@pytest.mark.parametrize("node, change, needle", [
+    ("estimator", {"R": [0.09, -1.0]}, "R: matrix must be positive definite"),
+    ("estimator", {"P0": [1.0, 0.5] + [0.0] * 62}, "P0: matrix must be symmetric"),
+    ("estimator", {"Q2": "big"}, "Q2"),
+    ("estimator", {"max_gap": -1.0}, "max_gap"),
+    ("detector", {"position_sensor.C": "high"}, "position_sensor.C"),
+])
+def test_node_bad_parameter_is_one_line(ros_env, tmp_path, node, change, needle):
+    import os
+    import subprocess
+    import sys
+    base = est_params() if node == "estimator" else dict(DETECTOR)
+    base.update(change)
+    f = write_params_file(tmp_path / "p.yaml", {node: base})
+    r = subprocess.run([sys.executable, "-m", "fdi_ros.cli", node, "--ros-args", "--params-file", str(f)],
+                       capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    out = r.stdout + r.stderr
+    assert r.returncode == 2 and needle in out and "Traceback" not in out, out
+    assert len([ln for ln in out.splitlines() if "error" in ln]) == 1, out
