@@ -111,15 +111,14 @@ class ParameterEKF:
         return np.concatenate([dx, self.Ftheta * th])
 
     # ---------------------------------------------------------------- steps
-    def predict(self, u: np.ndarray, dt: float) -> None:
-        """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
-        if self._fast is not None:
-            return self._fast.predict(u, dt)
+    def discretization(self, z: np.ndarray, u: np.ndarray, dt: float):
+        """(Φ, Qd) of the augmented model linearised at ``z`` over ``dt`` (eq. 4–6):
+        ``F = [[∂f/∂x, ∂f/∂θ], [0, Fθ]]``, ``Φ = e^{FΔt}``, Qd by the configured scheme plus
+        the held input noise through Γ. Used by :meth:`predict` (and by the benchmark's
+        FilterPy baseline, so both discretise identically)."""
         c = self.config
         m = self.model
-        if hasattr(m, "discretize"):
-            return self._predict_discrete(u, dt)
-        x, th = self.z[: self.nx], self.z[self.nx:]
+        x, th = z[: self.nx], z[self.nx:]
         p = self._p_full(th)
         A, Bp, Bu = m.jacobians(x, u, p)
         n, nx = self.n, self.nx
@@ -153,6 +152,17 @@ class ParameterEKF:
         else:
             Phi = expm(F * dt)
             Qd = Qc * dt
+        return Phi, Qd
+
+    def predict(self, u: np.ndarray, dt: float) -> None:
+        """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
+        if self._fast is not None:
+            return self._fast.predict(u, dt)
+        c = self.config
+        m = self.model
+        if hasattr(m, "discretize"):
+            return self._predict_discrete(u, dt)
+        Phi, Qd = self.discretization(self.z, u, dt)
         steps = max(1, int(math.ceil(c.substeps * dt / self.T - 1e-9)))
         integ = Integrator(c.integrator, steps)
         self.z = integ(_Aug(self), self.z, np.asarray(u, float), None, dt)

@@ -100,39 +100,7 @@ def rotor_stream(n_samples: int):
 # ----------------------------------------------------------------------------- FilterPy baselines
 def _plain_discretization(ekf, z, u, dt):
     """(Φ, Qd) exactly as ParameterEKF.predict computes them (scipy expm)."""
-    import numpy as np
-    from scipy.linalg import expm
-
-    c, m = ekf.config, ekf.model
-    x, th = z[: ekf.nx], z[ekf.nx:]
-    A, Bp, Bu = m.jacobians(x, u, ekf._p_full(th))
-    n, nx = ekf.n, ekf.nx
-    F = np.zeros((n, n))
-    F[:nx, :nx] = A
-    F[:nx, nx:] = Bp[:, ekf.theta_idx]
-    F[nx:, nx:] = np.diag(ekf.Ftheta)
-    Qc = np.zeros((n, n))
-    Qc[:nx, :nx] = c.Q1
-    Qc[nx:, nx:] = c.Q2 / ekf.T
-    nu = Bu.shape[1]
-    if c.q_discretization == "van_loan" or c.input_noise_std > 0:
-        M = np.zeros((2 * n, 2 * n))
-        M[:n, :n] = -F
-        M[:n, n:] = Qc
-        M[n:, n:] = F.T
-        E1 = expm(M * dt)
-        Phi = E1[n:2 * n, n:2 * n].T
-        Qd = Phi @ E1[:n, n:2 * n] if c.q_discretization == "van_loan" else Qc * dt
-        if c.input_noise_std > 0:
-            G = np.zeros((n + nu, n + nu))
-            G[:n, :n] = F
-            G[:n, n:] = np.vstack([Bu, np.zeros((ekf.nt, nu))])
-            Gamma = expm(G * dt)[:n, n:]
-            Qd = Qd + (c.input_noise_std ** 2) * (Gamma @ Gamma.T)
-    else:
-        Phi = expm(F * dt)
-        Qd = Qc * dt
-    return Phi, Qd
+    return ekf.discretization(z, u, dt)
 
 
 def filterpy_ekf_run(cfg, t, Y, U):
