@@ -96,6 +96,13 @@ class Pipeline:
                 if not any(int(status_values(s).get("estimate_subscribers", "0")) >= 1
                            for _, _, s in self.listener.statuses(pre)):
                     return False
+                # the detector's writer must have matched our reader too (matching is
+                # asymmetric: seeing a publisher does not mean it sees us); its periodic
+                # STALE status before the first estimate proves it (not under sim time: its
+                # clock stands still until /clock, so it says nothing before the replay)
+                if "use_sim_time:=true" not in self.extra and not any(
+                        True for _ in self.listener.statuses((ns + "/" if ns else "") + "detector: ")):
+                    return False
             return True
         self.listener.wait_for(ready, timeout, "estimator and detector to be up and matched")
 
