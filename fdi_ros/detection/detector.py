@@ -195,20 +195,9 @@ class Detector:
                 st.gate_left = r.hold
             gated = st.gate_left > 0
             st.gate_left = max(0, st.gate_left - 1)
-            if exceed and not (gated and not st.active):
-                st.on_run += 1
-                st.off_run = 0
-            elif not exceed:
-                st.off_run += 1
-                st.on_run = 0
-            else:
-                st.on_run = 0
-            if not st.active and st.on_run >= r.on_count:
-                st.active, st.onset = True, t
-            elif st.active and st.off_run >= r.off_count:
-                st.active, st.onset = False, None
-                if r.rule == "cusum":
-                    st.g_pos = st.g_neg = 0.0
+            ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)
+            if ended and r.rule == "cusum":
+                st.g_pos = st.g_neg = 0.0
             if st.active:
                 level = ERROR
                 msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
@@ -222,6 +211,26 @@ class Detector:
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
                                    stat, thr, st.onset, msg, t, gated))
         return out
+
+
+def persist(st, exceed: bool, blocked: bool, on_count: int, off_count: int, t: float) -> bool:
+    """Persistence: ``on_count`` consecutive exceedances (not ``blocked``) raise the alarm of
+    state ``st`` (``active``, ``onset``, ``on_run``, ``off_run``), ``off_count`` consecutive
+    non-exceedances clear it. Returns True when an alarm has just been cleared."""
+    if exceed and not blocked:
+        st.on_run += 1
+        st.off_run = 0
+    elif not exceed:
+        st.off_run += 1
+        st.on_run = 0
+    else:
+        st.on_run = 0
+    if not st.active and st.on_run >= on_count:
+        st.active, st.onset = True, t
+    elif st.active and st.off_run >= off_count:
+        st.active, st.onset = False, None
+        return True
+    return False
 
 
 def rules_from_params(d: dict) -> list[FaultRule]:

@@ -37,7 +37,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from .detector import ERROR, OK, WARN, Detector, DetectorConfigError, FaultRule, FaultStatus
+from .detector import ERROR, OK, WARN, Detector, DetectorConfigError, FaultRule, FaultStatus, persist
 
 JOINT_RULES = ("vector", "nis")
 
@@ -178,18 +178,7 @@ class CompositeDetector:
         by = [f for f in r.inhibit if done[f] is not None and
               (done[f].active or done[f].level in (WARN, ERROR))]
         blocked = bool(by) and not st.active
-        if exceed and not blocked:
-            st.on_run += 1
-            st.off_run = 0
-        elif not exceed:
-            st.off_run += 1
-            st.on_run = 0
-        else:
-            st.on_run = 0
-        if not st.active and st.on_run >= r.on_count:
-            st.active, st.onset = True, t
-        elif st.active and st.off_run >= r.off_count:
-            st.active, st.onset = False, None
+        persist(st, exceed, blocked, r.on_count, r.off_count, t)
         what = "NIS mean" if r.rule == "nis" else f"|{r.param}|/σ"
         if st.active:
             level = ERROR

@@ -169,6 +169,36 @@ class ParameterEKF:
         P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (P + P.T)
 
+    def _discrete_noise(self, u: np.ndarray, dt: float, cache: bool = True) -> np.ndarray:
+        """Qd for the discrete-model path (and the UKF): ``Q1·dt`` (euler) or the Van Loan
+        integral of Q1 over the state block (van_loan, linearised at the current z), and
+        ``Q2·dt/T`` for θ; cached per dt when ``cache`` (LTI models)."""
+        c = self.config
+        key = round(float(dt), 9)
+        store = self.__dict__.setdefault("_qd_cache", {})
+        if cache and key in store:
+            return store[key]
+        n, nx = self.n, self.nx
+        Qd = np.zeros((n, n))
+        if c.q_discretization == "van_loan":
+            x, th = self.z[:nx], self.z[nx:]
+            A = self.model.jacobians(x, u, self._p_full(th))[0]
+            Mv = np.zeros((2 * nx, 2 * nx))
+            Mv[:nx, :nx] = -A
+            Mv[:nx, nx:] = c.Q1
+            Mv[nx:, nx:] = A.T
+            E1 = expm(Mv * dt)
+            Qx = E1[nx:, nx:].T @ E1[:nx, nx:]
+            Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
+        else:
+            Qd[:nx, :nx] = c.Q1 * dt
+        Qd[nx:, nx:] = c.Q2 * dt / self.T
+        if cache:
+            if len(store) > 16:
+                store.clear()
+            store[key] = Qd
+        return Qd
+
     def _predict_discrete(self, u: np.ndarray, dt: float) -> None:
         """Prediction for models with an exact discretisation hook (the rotor): the model's
         ``discretize(dt)`` returns an object with ``step(x, u, p)`` (x at t+dt) and
@@ -176,7 +206,6 @@ class ParameterEKF:
         Qd is cached per dt: ``Q1·dt`` (euler) or the Van Loan integral of Q1 over the state
         block (van_loan), and ``Q2·dt/T`` for θ (the x–θ coupling of the noise within one
         step is neglected)."""
-        c = self.config
         x, th = self.z[: self.nx], self.z[self.nx:]
         p = self._p_full(th)
         d = self.model.discretize(dt)
@@ -187,26 +216,7 @@ class ParameterEKF:
         Phi[:nx, :nx] = Ad
         Phi[:nx, nx:] = Bpd[:, self.theta_idx]
         Phi[nx:, nx:] = np.diag(eth)
-        cache = self.__dict__.setdefault("_qd_cache", {})
-        key = round(float(dt), 9)
-        Qd = cache.get(key)
-        if Qd is None:
-            Qd = np.zeros((n, n))
-            if c.q_discretization == "van_loan":
-                A = self.model.jacobians(x, u, p)[0]
-                Mv = np.zeros((2 * nx, 2 * nx))
-                Mv[:nx, :nx] = -A
-                Mv[:nx, nx:] = c.Q1
-                Mv[nx:, nx:] = A.T
-                E1 = expm(Mv * dt)
-                Qx = E1[nx:, nx:].T @ E1[:nx, nx:]
-                Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
-            else:
-                Qd[:nx, :nx] = c.Q1 * dt
-            Qd[nx:, nx:] = c.Q2 * dt / self.T
-            if len(cache) > 16:
-                cache.clear()
-            cache[key] = Qd
+        Qd = self._discrete_noise(u, dt)
         self.z = np.concatenate([d.step(x, u, p), eth * th])
         P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (P + P.T)

@@ -39,7 +39,6 @@ class UnscentedEstimator(ParameterEKF):
         self.Wc = self.Wm.copy()
         self.Wm[0] = lam / (n + lam)
         self.Wc[0] = self.Wm[0] + 1.0 - self.alpha ** 2 + self.beta
-        self._qd: dict = {}
 
     # ---------------------------------------------------------------- sigma points
     def _sqrt(self, P):
@@ -61,31 +60,8 @@ class UnscentedEstimator(ParameterEKF):
 
     # ---------------------------------------------------------------- noise
     def _process_noise(self, u, dt):
-        c = self.config
-        key = round(float(dt), 9)
-        cached = hasattr(self.model, "discretize")       # LTI with an exact hook: cache per dt
-        if cached and key in self._qd:
-            return self._qd[key]
-        n, nx = self.n, self.nx
-        Qd = np.zeros((n, n))
-        if c.q_discretization == "van_loan":
-            x, th = self.z[:nx], self.z[nx:]
-            A = self.model.jacobians(x, u, self._p_full(th))[0]
-            Mv = np.zeros((2 * nx, 2 * nx))
-            Mv[:nx, :nx] = -A
-            Mv[:nx, nx:] = c.Q1
-            Mv[nx:, nx:] = A.T
-            E1 = expm(Mv * dt)
-            Qx = E1[nx:, nx:].T @ E1[:nx, nx:]
-            Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
-        else:
-            Qd[:nx, :nx] = c.Q1 * dt
-        Qd[nx:, nx:] = c.Q2 * dt / self.T
-        if cached:
-            if len(self._qd) > 16:
-                self._qd.clear()
-            self._qd[key] = Qd
-        return Qd
+        # LTI model with an exact hook: cache per dt
+        return self._discrete_noise(u, dt, cache=hasattr(self.model, "discretize"))
 
     # ---------------------------------------------------------------- steps
     def _propagate(self, Z, u, dt):
