@@ -2,7 +2,10 @@
 estimator → detector at a high replay rate.
 
 Run: ``FDI_SOAK=1 .venv/bin/python -m pytest -s -m soak test/test_soak.py`` (optional:
-``FDI_SOAK_SECONDS`` bag seconds, default 3600; ``FDI_SOAK_RATE`` replay rate, default 5).
+``FDI_SOAK_SECONDS`` bag seconds, default 3600; ``FDI_SOAK_RATE`` replay rate, default 5;
+``FDI_SOAK_QOS_DEPTH`` reliable queue depth of all nodes, default 20000, so that CPU stalls of
+a shared machine are absorbed instead of dropping samples — with the default 1000 at 8x a
+loaded 2-core machine dropped samples, which the estimator counted as gaps).
 
 The bag is the shipped sets 1–4 and their fault-free twins concatenated end to end with
 continuous stamps (10 ms apart) until the duration is reached. Asserts: no node crashes, every
@@ -104,8 +107,10 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
     ref = offline_statuses(bag, est, det)
     t_ref = time.monotonic() - t1
     assert len(ref) == n
-    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(est, diagnostics_period=1.0),
-                                                "detector": det})
+    # deep reliable queues: a CPU stall of the shared machine (seconds) must not drop samples
+    depth = int(os.environ.get("FDI_SOAK_QOS_DEPTH", "20000"))
+    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(est, diagnostics_period=1.0, qos_depth=depth),
+                                                "detector": dict(det, qos_depth=depth)})
     lis = CompactListener(depth=100000)
     lis.est_status, lis.est_level, lis.est_levels = {}, 0, []
     procs = {k: NodeProcess(k, ["--params-file", str(f)], log_dir=tmp_path, name=k)
@@ -116,7 +121,8 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
                      and lis.diag_sub.get_publisher_count() >= 2, 60, "nodes up")
         t2 = time.monotonic()
         rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p",
-                                    "wait_for_subscribers:=1", "-p", "progress_period:=60.0"],
+                                    "wait_for_subscribers:=1", "-p", "progress_period:=60.0",
+                                    "-p", f"qos_depth:={depth}"],
                          log_dir=tmp_path, name="replay")
         last = [0.0]
         last_stamp = (n - 1) * 10_000_000
@@ -132,7 +138,9 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
         lis.wait_for(done, seconds / rate * 3 + 120, "the last sample diagnosed")
         wall = time.monotonic() - t2
         assert rp.wait(120) == 0, rp.output()[-3000:]
-        lis.wait_for(lambda: lis.est_status.get("processed") == str(n), 30, "final estimator status")
+        lis.wait_for(lambda: lis.est_status.get("pending") == "0" and
+                     float(lis.est_status.get("last_stamp", "nan")) * 1e9 >= last_stamp - 1e6,
+                     30, "final estimator status")
         v = lis.est_status
         with lis.cond:
             got = list(lis.diagnostics)
@@ -145,11 +153,12 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
         diff = [st for st, d in ref if levels.get(st) is None or
                 any(levels[st][labels[fl]] != lv for fl, (lv, _, _) in d.items())]
         n_err = {fl: sum(1 for _, d in ref if d[fl][0] == 2) for fl in labels}
-        growth = {k: (r[-1][1] - r[len(r) // 4][1]) for k, r in rss.items() if len(r) >= 4}
+        growth = {k: round(r[-1][1] - r[len(r) // 4][1], 1) for k, r in rss.items() if len(r) >= 4}
         summary = (f"soak: {seconds:g} s of bag time ({n} samples, bag written in {t_bag:.0f} s, offline "
                    f"reference {t_ref:.0f} s) at {rate:g}x in {wall:.0f} s wall "
                    f"({n / wall:.0f} samples/s); estimator processed {v.get('processed')}, "
-                   f"rejected {v.get('rejected')}, gaps {v.get('gaps')}, held {v.get('commands_held')}, "
+                   f"rejected {v.get('rejected')}, gaps {v.get('gaps')} ({v.get('missing_samples')} missing), "
+                   f"held {v.get('commands_held')}, resets {v.get('time_jump_resets')}, "
                    f"compute {float(v.get('compute_ms_mean', 'nan')):.3f} ms mean / "
                    f"{float(v.get('compute_ms_max', 'nan')):.1f} ms max; detector levels differing from "
                    f"offline: {len(diff)} of {n}; offline ERROR samples {n_err}; RSS MB "
