@@ -284,7 +284,10 @@ DETECTOR = {"hardware_id": "industrial_actuator", "stale_timeout": 1.0,
             "actuator_current.param": "f_a", "actuator_current.rule": "threshold",
             "actuator_current.C": 0.25,
             "position_sensor.param": "f_s", "position_sensor.rule": "threshold",
-            "position_sensor.C": 0.5}
+            "position_sensor.C": 0.5,
+            # no start-up warm-up: the threshold rule is then truly stateless, so levels after a
+            # restart do not depend on which estimate the detector happened to see first
+            "actuator_current.warmup": 0.0, "position_sensor.warmup": 0.0}
 
 
 def _det_levels(lis, since, prefix="detector: "):
