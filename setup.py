@@ -36,7 +36,7 @@ setup(
     ],
     extras_require={
         # numba: the compiled EKF fast path (backend: numba|auto); tests check it equals numpy
-        "test": ["pytest", "pytest-timeout", "hypothesis", "numba"],
+        "test": ["pytest", "pytest-timeout", "hypothesis", "numba", "filterpy"],
         "fast": ["numba"],
         "bench": ["filterpy", "numba"],
     },
