@@ -130,8 +130,8 @@ def _ns(msg, t_bag: int) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def read_actuator_bag(path) -> ActuatorData:
-    """Read a bag that follows the interface; raise :class:`BagError` with a clear reason."""
+def open_bag(path):
+    """An opened rosbags ``AnyReader`` (MCAP or sqlite3), or :class:`BagError` with the reason."""
     from rosbags.highlevel import AnyReader
 
     path = Path(path)
@@ -142,6 +142,13 @@ def read_actuator_bag(path) -> ActuatorData:
         reader.open()
     except Exception as e:  # rosbags raises several unrelated types for corrupt bags
         raise BagError(f"cannot open bag {path}: {e}") from None
+    return reader
+
+
+def read_actuator_bag(path) -> ActuatorData:
+    """Read a bag that follows the interface; raise :class:`BagError` with a clear reason."""
+    path = Path(path)
+    reader = open_bag(path)
     try:
         topics = {c.topic: c for c in reader.connections}
         for need in (JOINT_STATES, SPEED_COMMAND):

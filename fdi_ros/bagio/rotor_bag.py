@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .actuator_bag import BagError, _ns, _typestore, joint_state
+from .actuator_bag import BagError, _ns, _typestore, joint_state, open_bag
 
 DISPLACEMENTS = "/rotor/displacements"
 SHAFT = "/rotor/shaft"
@@ -99,16 +99,8 @@ class RotorData:
 
 def read_rotor_bag(path) -> RotorData:
     """Read a bag that follows the rotor interface; :class:`BagError` with the reason."""
-    from rosbags.highlevel import AnyReader
-
     path = Path(path)
-    if not path.exists():
-        raise BagError(f"bag {path} does not exist")
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except Exception as e:
-        raise BagError(f"cannot open bag {path}: {e}") from None
+    reader = open_bag(path)
     meas, shaft, truth, scenario, names = [], [], [], None, None
     try:
         topics = {c.topic: c for c in reader.connections}

@@ -87,12 +87,7 @@ class FaultRule:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, lo, default_v, integer=False):
-            v = d.get(name, default_v)
-            ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-            if isinstance(v, bool) or not ok or not math.isfinite(v) or v < lo:
-                kind = "an integer" if integer else "a number"
-                raise DetectorConfigError(f"{fault}.{name}: must be {kind} >= {lo}, got {v!r}")
-            return int(v) if integer else float(v)
+            return setting_number(fault, d, name, lo, default_v, integer)
 
         return cls(fault=fault, param=param, label=str(d.get("label", default[1])),
                    unit=str(d.get("unit", default[2])), rule=rule,
@@ -101,6 +96,17 @@ class FaultRule:
                    warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
                    warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)))
+
+
+def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
+    """``d[name]`` (or ``default``) validated as a finite number (an integer) >= ``lo``;
+    the error names ``<fault>.<name>``."""
+    v = d.get(name, default)
+    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+    if isinstance(v, bool) or not ok or not math.isfinite(v) or v < lo:
+        kind = "an integer" if integer else "a number"
+        raise DetectorConfigError(f"{fault}.{name}: must be {kind} >= {lo}, got {v!r}")
+    return int(v) if integer else float(v)
 
 
 def _direction(fault: str, v) -> int:

@@ -37,7 +37,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from .detector import ERROR, OK, WARN, Detector, DetectorConfigError, FaultRule, FaultStatus, persist
+from .detector import ERROR, OK, WARN, Detector, DetectorConfigError, FaultRule, FaultStatus, persist, setting_number
 
 JOINT_RULES = ("vector", "nis")
 
@@ -86,12 +86,7 @@ class JointRule:
             params = []
 
         def num(name, lo, default, integer=False):
-            v = d.get(name, default)
-            ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-            if isinstance(v, bool) or not ok or not math.isfinite(v) or v < lo:
-                kind = "an integer" if integer else "a number"
-                raise DetectorConfigError(f"{fault}.{name}: must be {kind} >= {lo}, got {v!r}")
-            return int(v) if integer else float(v)
+            return setting_number(fault, d, name, lo, default, integer)
 
         inhibit = d.get("inhibit", [])
         if isinstance(inhibit, str):
