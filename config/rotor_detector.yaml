@@ -1,8 +1,10 @@
 # Rotor detector thresholds written by 'fdi rotor calibrate' (re-run it; see docs/ROTOR.md).
 # estimator: rotor
-# fault-free bags: ['/work/main/bags/rotor_measured']
+# fault-free bags: ['rotor_measured']
+# noise: noise-free and 1e-07 m, seeds [1000, 1001, 1002, 1003, 1004]
 # margin: 1.0
-# max alarmable statistic: {'unbalance': 0.003689, 'bearing': 1.467e-06}
+# max alarmable statistic: {'unbalance': 1.628, 'bearing': 1.92}
+# where: {'unbalance': 'rotor_measured + 1e-07 m noise, seed 1004', 'bearing': 'rotor_measured + 1e-07 m noise, seed 1003'}
 # floors: vector rule C >= 5 (the seed's C); nis rule none
 /**/detector:
   ros__parameters:
@@ -24,13 +26,16 @@
       warmup: 0.1
       C: 5.0
     bearing:
-      rule: nis
+      rule: vector
+      param:
+      - kb_n2
+      - kb_n10
       label: bearing
-      window: 20
-      on_count: 80
-      off_count: 100
+      unit: ''
+      on_count: 3
+      off_count: 20
       warn_fraction: 0.8
       warmup: 0.25
       inhibit:
       - unbalance
-      C: 2.933e-06
+      C: 5.0

@@ -148,7 +148,7 @@ def test_rotor_bag_through_the_nodes(rotor_pipe, offline, name):
         assert float(v["estimate"]) > float(v["threshold"]) > 0       # ‖θ̂‖ > C·σ in kg·m
     elif name == "rotor_bearing_drop":
         assert (levels["bearing"][t < 0.5] == 0).all()
-        assert first["bearing"] is not None and 0.5 <= first["bearing"] < 0.6, first
+        assert first["bearing"] is not None and 0.5 <= first["bearing"] < 0.75, first
         assert err["bearing"][t >= first["bearing"]].all()
         assert (levels["unbalance"] == 0).all()
     else:

@@ -1,5 +1,6 @@
 """Rotor fault detection offline: the joint rules (vector, nis, inhibit), the calibration and
-the shipped rotor detector on the three rotor bags (unbalance change, bearing drop, healthy)."""
+the shipped rotor detector on the three rotor bags (unbalance change, bearing drop, healthy),
+noise-free and with 10 nm / 100 nm probe noise (fixed seeds)."""
 import math
 from pathlib import Path
 
@@ -106,19 +107,52 @@ def test_shipped_rotor_detector_on_the_bags(rotor_runs):
     assert tu is not None and 0.5 <= tu < 0.55
     assert u.active["unbalance"][u.t >= tu].all() and not u.active["unbalance"][u.t < 0.5].any()
     assert not u.active["bearing"].any()
-    # bearing drop at 0.5 s: bearing ERROR within 0.1 s, held; the unbalance stays OK
+    # bearing drop at 0.5 s: bearing ERROR within 0.25 s (0.610 s measured), held; the
+    # unbalance stays OK
     tb = _first(b, "bearing")
-    assert tb is not None and 0.5 <= tb < 0.6
+    assert tb is not None and 0.5 <= tb < 0.75
     assert b.active["bearing"][b.t >= tb].all() and not b.active["bearing"][b.t < 0.5].any()
     assert b.level["unbalance"].max() == OK
 
 
 def test_calibration_reproduces_the_shipped_thresholds(rotor_runs):
+    """The shipped C: the fault-free bag noise-free and with 100 nm noise, seeds 1000-1004
+    (the maxima came from seeds 1004 / 1003, as the YAML header says); re-run here on the
+    noise-free bag and the seed that set the bearing maximum."""
+    import re
+
     from fdi_ros.bagio.rotor_bag import read_rotor_bag
-    from fdi_ros.evaluation.rotor_detect import ROTOR_TEMPLATE, calibrate_rotor
+    from fdi_ros.evaluation.rotor_detect import (CALIBRATION_NOISE, CALIBRATION_SEEDS,
+                                                 ROTOR_TEMPLATE, calibrate_rotor, with_noise)
     cfg, dp, _ = rotor_runs
-    params, worst = calibrate_rotor(cfg, ROTOR_TEMPLATE, [read_rotor_bag(ROOT / "bags/rotor_measured")],
+    head = (ROOT / "config/rotor_detector.yaml").read_text()
+    m = re.search(r"max alarmable statistic: \{'unbalance': ([0-9.e+-]+), 'bearing': ([0-9.e+-]+)\}", head)
+    assert m and "seeds [1000, 1001, 1002, 1003, 1004]" in head and 1003 in CALIBRATION_SEEDS
+    clean = read_rotor_bag(ROOT / "bags/rotor_measured")
+    params, worst = calibrate_rotor(cfg, ROTOR_TEMPLATE, [clean, with_noise(clean, CALIBRATION_NOISE, 1003)],
                                     margin=1.0)
-    assert params["unbalance"]["C"] == 5.0 and worst["unbalance"][0] < 0.01     # the floor
-    assert params["bearing"]["C"] == pytest.approx(2 * worst["bearing"][0])
-    assert dp["bearing.C"] == pytest.approx(params["bearing"]["C"], rel=1e-3)
+    assert worst["bearing"][0] == pytest.approx(float(m.group(2)), rel=1e-3)
+    assert worst["unbalance"][0] <= float(m.group(1)) * (1 + 1e-3)
+    for f in ("unbalance", "bearing"):     # max x 2 is below the vector rule's floor C = 5
+        assert params[f]["C"] == 5.0 == dp[f"{f}.C"]
+
+
+@pytest.mark.parametrize("noise", [1e-8, 1e-7])
+def test_bearing_and_unbalance_detection_with_probe_noise(rotor_runs, noise):
+    """10 nm and 100 nm probe noise (test seed 0; calibration used 1000-1004): no alarm on
+    the healthy bag, the unbalance change is an unbalance ERROR (never a bearing one), the
+    bearing drop a bearing ERROR (measured 0.6275 s at 10 nm, 0.7290 s at 100 nm) with the
+    unbalance OK."""
+    from fdi_ros.bagio.rotor_bag import read_rotor_bag
+    from fdi_ros.evaluation.rotor_detect import run_rotor, with_noise
+    cfg, dp, _ = rotor_runs
+    rr = {b: run_rotor(with_noise(read_rotor_bag(ROOT / "bags" / b), noise, 0), cfg, dp)
+          for b in ("rotor_measured", "rotor_unbalance_change", "rotor_bearing_drop")}
+    h, u, b = rr["rotor_measured"], rr["rotor_unbalance_change"], rr["rotor_bearing_drop"]
+    assert not h.active["unbalance"].any() and not h.active["bearing"].any()
+    tu = _first(u, "unbalance")
+    assert tu is not None and 0.5 <= tu < 0.55 and not u.active["unbalance"][u.t < 0.5].any()
+    assert not u.active["bearing"].any()
+    tb = _first(b, "bearing")
+    assert tb is not None and 0.5 <= tb < 0.9 and b.active["bearing"][b.t >= tb].all()
+    assert not b.active["unbalance"].any()

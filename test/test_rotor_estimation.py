@@ -120,7 +120,7 @@ def test_preset_detects_unbalance_change_in_shipped_bag():
     first = None
     for k in range(len(d.t)):
         r = ekf.step(d.t[k], d.y[k], d.u[k])
-        st = det.step(d.t[k], {n: (r.value(n), r.std(n)) for n in ("theta_c", "theta_s")}, r.nis)
+        st = det.step(d.t[k], {n: (r.value(n), r.std(n)) for n in cfg.estimate}, r.nis)
         assert not st[1].active, "the unbalance change must not be reported as a bearing fault"
         if st[0].active and first is None:
             first = d.t[k]

@@ -184,3 +184,40 @@ def test_build_from_dict_validates():
         build_from_dict({"measured": ["n12_y"]})
     m = build_from_dict({"k_z": 7e7, "measured": ["n2_y"]})
     assert m.params.k_z == (7e7, 7e7) and m.output_names == ("n2_y",) and m.nx == 88
+
+
+def test_bearing_parameters_discretisation_exact_at_grid_points_and_jacobians():
+    """kb_n<node> = δ scales a bearing's stiffness: the tabulated map equals RotorModel's own
+    exact discretisation at δ = 0 and of the rotor with that bearing changed at a grid point
+    (the simulator's bearing-drop model), and its Jacobians are the map's derivatives."""
+    from dataclasses import replace
+
+    from fdi_ros.sim.rotor_sim import SCENARIOS, scenario_model
+    m0, m1 = scenario_model(replace(SCENARIOS["bearing_drop"], reduction="guyan"))   # node 10: −70 %
+    mb = RotorModel(m0.params, None, "guyan", matrices=m0.mats, bearing_params=(2, 10))
+    assert mb.param_names == ("theta_c", "theta_s", "kb_n2", "kb_n10") and m0.param_names == ("theta_c", "theta_s")
+    d, d0, d1 = mb.discretize(5e-4), m0.discretize(5e-4), m1.discretize(5e-4)
+    Phi, Gam, _, _ = d.matrices(np.zeros(4))
+    assert np.array_equal(Phi, d0.Phi) and np.array_equal(Gam, d0.Gamma)
+    Phi, Gam, _, _ = d.matrices(np.array([0.0, 0.0, 0.0, -0.7]))
+    assert np.abs(Phi - d1.Phi).max() <= 1e-12 * np.abs(d1.Phi).max()
+    assert np.abs(Gam - d1.Gamma).max() <= 1e-12 * np.abs(d1.Gamma).max()
+    rng = np.random.default_rng(3)
+    x, u = 1e-6 * rng.standard_normal(mb.nx), np.array([1.1e4, -2e3])
+    p = np.array([1e-5, 2e-5, 0.013, -0.347])          # inside grid cells
+    A, Bp, Bu = d.jacobians(x, u, p)
+    for j, h in enumerate((1e-7, 1e-7, 1e-4, 1e-4)):
+        e = np.zeros(4); e[j] = h
+        fd = (d.step(x, u, p + e) - d.step(x, u, p - e)) / (2 * h)
+        assert np.abs(fd - Bp[:, j]).max() <= 1e-6 * np.abs(Bp[:, j]).max(), j
+    fd = np.column_stack([(d.step(x + 1e-9 * np.eye(mb.nx)[i], u, p) - d.step(x, u, p)) / 1e-9
+                          for i in range(0, mb.nx, 7)])
+    assert np.allclose(fd, A[:, ::7], rtol=1e-5, atol=1e-6 * np.abs(A).max())
+    # continuous form: f = A(δ) x + forcing, ∂f/∂δ = ∂A/∂δ x
+    A_c, Bp_c, _ = mb.jacobians(x, u, p)
+    assert np.allclose(mb.f(x, u, p), A_c @ x + mb.f(np.zeros_like(x), u, p), rtol=1e-12, atol=0)
+    assert np.allclose(Bp_c[:, 3], mb._dA[1] @ x)
+    with pytest.raises(ValueError, match="not a bearing node"):
+        RotorModel(m0.params, None, "guyan", matrices=m0.mats, bearing_params=(3,))
+    with pytest.raises(ValueError, match="bearing_params"):
+        build_from_dict({"reduction": "guyan", "bearing_params": ["n2"]})

@@ -10,7 +10,9 @@ logic:
   measured ≤ 0.002, so the off-diagonal covariance (not carried by ``fdi/estimate``) is
   neglected. The status reports ``estimate`` = ‖θ̂‖ and ``sigma`` = the RMS of the σ_i, so
   ``C·sigma`` is the alarm bound on the magnitude when the σ_i are equal (they are, to
-  < 1 %, for the rotating unbalance).
+  < 1 %, for the rotating unbalance). A component with σ = 0 (pinned on an estimator bound)
+  and a non-zero estimate counts as an infinite exceedance. The bearing rule is the same
+  vector rule on the bearing-stiffness parameters ``kb_n2, kb_n10`` of the augmented filter.
 - ``nis``: an innovation test — the mean NIS over the last ``window`` samples above C. It
   detects what no estimated parameter explains: for the rotor, the bearing stiffness drop
   (the unbalance filter's one-step predictions get worse when the bearing changes). C is
@@ -151,10 +153,13 @@ class CompositeDetector:
         st = self._st[r.fault]
         if r.rule == "vector":
             vals = [estimates.get(p, (math.nan, math.nan)) for p in r.params]
-            if not all(math.isfinite(m) and math.isfinite(s) and s > 0 for m, s in vals):
+            if not all(math.isfinite(m) and math.isfinite(s) and s >= 0 for m, s in vals):
                 return FaultStatus(r.fault, r.label, r.param, ERROR, st.active, math.nan, math.nan,
                                    math.nan, r.C, st.onset, f"no valid estimate of {r.param}", t)
-            stat = math.sqrt(sum((m / s) ** 2 for m, s in vals))
+            # σ = 0: the estimate sits on a bound of the estimator (projection, a perfect
+            # "measurement" θ = bound): a non-zero estimate there is beyond any threshold
+            stat = math.sqrt(sum((m / s) ** 2 if s > 0 else (0.0 if m == 0 else math.inf)
+                                 for m, s in vals))
             est = math.sqrt(sum(m * m for m, _ in vals))
             sigma = math.sqrt(sum(s * s for _, s in vals) / len(vals))
             full = True

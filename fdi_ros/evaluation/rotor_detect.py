@@ -12,6 +12,12 @@ floor is the seed's C = 5: on noise-free data the fault-free maximum is ~0.01 σ
 threshold that small would alarm on any real noise). ``ROTOR_TEMPLATE`` is the shipped rule
 set: ``unbalance`` (vector rule on θ_c, θ_s) and ``bearing`` (NIS rule, inhibited by the
 unbalance rule).
+
+The bearing rule is the same vector rule on the bearing-stiffness parameters
+``[kb_n2, kb_n10]`` of the augmented filter (``config/rotor.yaml``), inhibited by the
+unbalance rule. :func:`with_noise` adds probe noise to a bag's data (fixed seed); the shipped
+thresholds are calibrated on the fault-free bag noise-free and with 100 nm noise, seeds
+1000–1004 (:data:`CALIBRATION_SEEDS`); tests use seeds from 0.
 """
 from __future__ import annotations
 
@@ -27,9 +33,27 @@ ROTOR_TEMPLATE = {
     "unbalance": {"rule": "vector", "param": ["theta_c", "theta_s"], "label": "unbalance",
                   "unit": "kg m", "on_count": 3, "off_count": 20, "warn_fraction": 0.8,
                   "warmup": 0.1},
-    "bearing": {"rule": "nis", "label": "bearing", "window": 20, "on_count": 80,
-                "off_count": 100, "warn_fraction": 0.8, "warmup": 0.25, "inhibit": ["unbalance"]},
+    "bearing": {"rule": "vector", "param": ["kb_n2", "kb_n10"], "label": "bearing", "unit": "",
+                "on_count": 3, "off_count": 20, "warn_fraction": 0.8, "warmup": 0.25,
+                "inhibit": ["unbalance"]},
 }
+#: the noise level [m] and seeds of the shipped calibration (kept apart from the test seeds,
+#: which start at 0): the fault-free bag, noise-free and with this probe noise added
+CALIBRATION_NOISE = 1e-7
+CALIBRATION_SEEDS = tuple(range(1000, 1005))
+
+
+def with_noise(data, std: float, seed: int):
+    """A copy of a :class:`~fdi_ros.bagio.rotor_bag.RotorData` with white Gaussian probe
+    noise of σ = ``std`` [m] added to every displacement (``numpy`` generator ``seed``)."""
+    from dataclasses import replace
+
+    if not std > 0:
+        return data
+    y = data.y + std * np.random.default_rng(seed).standard_normal(data.y.shape)
+    from pathlib import Path
+
+    return replace(data, y=y, path=f"{Path(data.path).name} + {std:g} m noise, seed {seed}")
 FLOORS = {"vector": 5.0, "nis": 0.0}
 
 

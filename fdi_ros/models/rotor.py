@@ -19,6 +19,7 @@ frequency error is stated in :func:`guyan_error` and ``docs/ROTOR.md``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
@@ -296,13 +297,99 @@ class RotorDiscretization:
 
     def step(self, x, u, p):
         x = np.asarray(x, float)
-        F = _cmul(self.theta_known + np.asarray(p, float), np.asarray(u, float))
+        F = _cmul(self.theta_known + np.asarray(p, float)[..., :2], np.asarray(u, float))
         return x @ self.Phi.T + F @ self.Gamma.T
 
     def jacobians(self, x, u, p):
         """``(Φ, ∂x⁺/∂p, ∂x⁺/∂u)`` (exact: the step is linear in x and in p)."""
-        th = self.theta_known + np.asarray(p, float)
+        th = self.theta_known + np.asarray(p, float)[:2]
         return self.Phi, self.Gamma @ _cmat(np.asarray(u, float)), self.Gamma @ _cmat(th)
+
+
+class BearingDiscretization:
+    """Discrete model over Δt of a rotor whose bearing stiffnesses are parameters:
+    ``k_j = k_j⁰·(1 + δ_j)`` on both radial directions of bearing j, ``p = [θ_c, θ_s, δ_1, …]``.
+
+    The exact map ``E(δ) = exp(M(δ)Δt)`` of the augmented generator ``M = [[A(δ), B_w],
+    [0, ΩJ]]`` (Φ and Γ, as :meth:`RotorModel.discretize`) depends on δ through a matrix
+    exponential. Per bearing j it is tabulated on a grid of δ_j (spacing ``grid``, the
+    other bearings nominal; computed when first needed, one exponential per grid point,
+    cached) and interpolated linearly within the grid cell; the bearings' effects are
+    superposed, ``E(δ) ≈ E(0) + Σ_j (E_j(δ_j) − E(0))``. So the map is exact at δ = 0 (a
+    filter estimating δ reproduces the plain rotor filter's prediction while δ̂ = 0) and
+    at every grid point of a single bearing's change; in between the error is
+    ≤ grid²/8·|∂²E/∂δ²| (second order), and the cross-bearing terms (both bearings changed
+    at once) are neglected. ``jacobians`` returns the exact derivatives of this map:
+    ``∂x⁺/∂δ_j = S_j x + T_j F`` with the cell's slopes ``(S_j, T_j) = ΔE_j/grid``."""
+
+    def __init__(self, model: "RotorModel", dt: float, forcing: str, grid: float = 0.02):
+        if not grid > 0:
+            raise ValueError(f"bearing grid must be > 0, got {grid!r}")
+        self.model = model
+        self.dt = float(dt)
+        self.forcing = forcing
+        self.grid = float(grid)
+        self.theta_known = model.theta_known
+        nb = model.n_bearing_params
+        self._nodes = [dict() for _ in range(nb)]
+        self.Phi, self.Gamma = self._exact(np.zeros(nb))
+        for j in range(nb):
+            self._nodes[j][0] = (self.Phi, self.Gamma)
+
+    def _exact(self, delta):
+        nx = self.model.nx
+        E = expm(self.model._augmented_generator(delta, self.forcing) * self.dt)
+        return E[:nx, :nx], E[:nx, nx:]
+
+    @property
+    def grid_points(self) -> int:
+        """Number of exponentials computed so far (all bearings)."""
+        return sum(len(n) for n in self._nodes)
+
+    def _node(self, j: int, g: int):
+        d = self._nodes[j].get(g)
+        if d is None:
+            delta = np.zeros(len(self._nodes))
+            delta[j] = g * self.grid
+            d = self._nodes[j][g] = self._exact(delta)
+        return d
+
+    def matrices(self, p):
+        """``(Φ(δ), Γ(δ), [∂Φ/∂δ_j], [∂Γ/∂δ_j])`` of the interpolated map at p's δ."""
+        delta = np.asarray(p, float)[2:]
+        Phi, Gam = self.Phi, self.Gamma
+        dPhi, dGam = [], []
+        for j, dj in enumerate(delta):
+            g = int(math.floor(dj / self.grid))
+            Pa, Ga = self._node(j, g)
+            Pb, Gb = self._node(j, g + 1)
+            sP = (Pb - Pa) / self.grid
+            sG = (Gb - Ga) / self.grid
+            dPhi.append(sP)
+            dGam.append(sG)
+            if dj != 0.0:
+                w = dj - g * self.grid
+                Phi = Phi + (Pa - self.Phi) + w * sP
+                Gam = Gam + (Ga - self.Gamma) + w * sG
+        return Phi, Gam, dPhi, dGam
+
+    def step(self, x, u, p):
+        x = np.asarray(x, float)
+        p = np.asarray(p, float)
+        Phi, Gam, _, _ = self.matrices(p)
+        F = _cmul(self.theta_known + p[..., :2], np.asarray(u, float))
+        return x @ Phi.T + F @ Gam.T
+
+    def jacobians(self, x, u, p):
+        x = np.asarray(x, float)
+        p = np.asarray(p, float)
+        u = np.asarray(u, float)
+        Phi, Gam, dPhi, dGam = self.matrices(p)
+        th = self.theta_known + p[:2]
+        F = _cmul(th, u)
+        cols = [dp @ x + dg @ F for dp, dg in zip(dPhi, dGam)]
+        Bp = np.column_stack([Gam @ _cmat(u), *cols])
+        return Phi, Bp, Gam @ _cmat(th)
 
 
 class RotorModel(StateSpaceModel):
@@ -313,13 +400,20 @@ class RotorModel(StateSpaceModel):
     (20 %) model gets ``theta_known = 0.2·θ_true`` and the simulator passes the true θ in p.
     ``u = Ω²[cos Ωt, sin Ωt]`` (:func:`rotor_input`). ``measured`` names the displacement
     DOFs in ``y`` (default the 4-DOF set of the study, nodes 3 and 9).
+
+    ``bearing_params`` (bearing node numbers, e.g. ``(2, 10)``): append one parameter per
+    bearing, ``kb_n<node>`` = δ, the relative change of that bearing's radial stiffnesses
+    (``k = k⁰(1 + δ)`` on y and z; δ = −0.7 is a 70 % drop), so an augmented filter can
+    estimate a bearing stiffness fault. The force ``−δ·K_b·q`` is bilinear in (δ, q); the
+    discretisation is :class:`BearingDiscretization`. Without them the model is unchanged.
     """
 
     input_names = ("u_c", "u_s")
     param_names = ("theta_c", "theta_s")
 
     def __init__(self, params: RotorParams | None = None, measured=None, reduction: str | None = None,
-                 theta_known=(0.0, 0.0), matrices: RotorMatrices | None = None):
+                 theta_known=(0.0, 0.0), matrices: RotorMatrices | None = None, bearing_params=(),
+                 bearing_grid: float = 0.02):
         self.params = params or RotorParams()
         self.mats = matrices or build_matrices(self.params, reduction)
         mt = self.mats
@@ -345,22 +439,69 @@ class RotorModel(StateSpaceModel):
         self.Cx = np.zeros((len(measured), 2 * n))
         self.Cx[np.arange(len(measured)), self.meas_idx] = 1.0
         self._disc: dict = {}
+        self.bearing_params = tuple(int(b) for b in bearing_params)
+        self.bearing_grid = float(bearing_grid)
+        self._dA = []
+        for nd in self.bearing_params:
+            if nd not in self.params.bearing_nodes:
+                raise ValueError(f"bearing_params: node {nd} is not a bearing node "
+                                 f"{list(self.params.bearing_nodes)}")
+            j = self.params.bearing_nodes.index(nd)
+            Kb = np.zeros((n, n))
+            iy, iz = mt.dof_names.index(f"n{nd}_y"), mt.dof_names.index(f"n{nd}_z")
+            Kb[iy, iy] = self.params.k_y[j]
+            Kb[iz, iz] = self.params.k_z[j]
+            dA = np.zeros((2 * n, 2 * n))
+            dA[n:, :n] = -Minv @ Kb          # ∂A/∂δ_j
+            self._dA.append(dA)
+        if self.bearing_params:
+            self.param_names = RotorModel.param_names + tuple(f"kb_n{nd}" for nd in self.bearing_params)
+
+    @property
+    def n_bearing_params(self) -> int:
+        return len(self.bearing_params)
+
+    def _A(self, p) -> np.ndarray:
+        if not self.bearing_params:
+            return self.A
+        delta = np.asarray(p, float)[2:]
+        return self.A + sum(d * dA for d, dA in zip(delta, self._dA))
+
+    def _augmented_generator(self, delta, forcing: str) -> np.ndarray:
+        nx = self.nx
+        Maug = np.zeros((nx + 2, nx + 2))
+        Maug[:nx, :nx] = self.A + sum(d * dA for d, dA in zip(delta, self._dA))
+        Maug[:nx, nx:] = self.Bw
+        if forcing == "exact":
+            Maug[nx:, nx:] = self.Omega * np.array([[0.0, -1.0], [1.0, 0.0]])
+        elif forcing != "zoh":
+            raise ValueError(f"forcing must be 'exact' or 'zoh', not {forcing!r}")
+        return Maug
 
     # ------------------------------------------------------------------ interface
     def f(self, x, u, p):
         x = np.asarray(x, float)
-        F = _cmul(self.theta_known + np.asarray(p, float), np.asarray(u, float))
-        return x @ self.A.T + F @ self.Bw.T
+        p = np.asarray(p, float)
+        F = _cmul(self.theta_known + p[..., :2], np.asarray(u, float))
+        out = x @ self.A.T + F @ self.Bw.T
+        for j, dA in enumerate(self._dA):
+            out = out + p[..., 2 + j, None] * (x @ dA.T)
+        return out
 
     def jacobians(self, x, u, p):
-        th = self.theta_known + np.asarray(p, float)
-        return self.A, self.Bw @ _cmat(np.asarray(u, float)), self.Bw @ _cmat(th)
+        p = np.asarray(p, float)
+        th = self.theta_known + p[:2]
+        Bp = self.Bw @ _cmat(np.asarray(u, float))
+        if self._dA:
+            x = np.asarray(x, float)
+            Bp = np.column_stack([Bp, *[dA @ x for dA in self._dA]])
+        return self._A(p), Bp, self.Bw @ _cmat(th)
 
     def h(self, x, p):
         return np.asarray(x, float)[..., self.meas_idx]
 
     def h_jacobians(self, x, p):
-        return self.Cx, np.zeros((self.ny, 2))
+        return self.Cx, np.zeros((self.ny, self.np_))
 
     # ------------------------------------------------------------------ discretisation
     #: default forcing of :meth:`discretize` ("exact": rotating force; "zoh": held)
@@ -374,6 +515,9 @@ class RotorModel(StateSpaceModel):
         key = (dt, forcing)
         d = self._disc.get(key)
         if d is not None:
+            return d
+        if self.bearing_params:
+            d = self._disc[key] = BearingDiscretization(self, dt, forcing, self.bearing_grid)
             return d
         nx = self.nx
         Maug = np.zeros((nx + 2, nx + 2))
@@ -390,7 +534,8 @@ class RotorModel(StateSpaceModel):
 
     def with_theta_known(self, theta_known) -> "RotorModel":
         """Same matrices, another known unbalance (no re-assembly)."""
-        return RotorModel(self.params, self.output_names, self.mats.reduction, theta_known, self.mats)
+        return RotorModel(self.params, self.output_names, self.mats.reduction, theta_known, self.mats,
+                          self.bearing_params, self.bearing_grid)
 
     def dof(self, name: str) -> int:
         return self.dof_names.index(name)
@@ -402,7 +547,10 @@ def build_from_dict(plant: dict | None = None) -> RotorModel:
     Keys: any :class:`RotorParams` field, plus ``measured`` (list of DOF names, e.g.
     ``[n3_y, n3_z, n9_y, n9_z]``), ``reduction`` (``none``/``guyan``), ``theta_known``
     ([θ_c, θ_s], the unbalance the model always applies) and ``unbalance_fraction``
-    (shortcut: ``theta_known = fraction·θ(params)``, e.g. 0.2 for the modelled model).
+    (shortcut: ``theta_known = fraction·θ(params)``, e.g. 0.2 for the modelled model) and
+    ``bearing_params`` (bearing node numbers, e.g. ``[10]``: parameters ``kb_n10`` …, the
+    relative bearing stiffness change, see :class:`RotorModel`) with ``bearing_grid`` (the
+    δ spacing of the tabulated discretisation, default 0.02; :class:`BearingDiscretization`).
     """
     d = dict(plant or {})
     measured = d.pop("measured", None)
@@ -410,6 +558,14 @@ def build_from_dict(plant: dict | None = None) -> RotorModel:
     red = None if red in (None, "none", "") else red
     tk = d.pop("theta_known", None)
     frac = d.pop("unbalance_fraction", None)
+    bp = d.pop("bearing_params", ())
+    grid = d.pop("bearing_grid", 0.02)
+    if isinstance(grid, bool) or not isinstance(grid, (int, float)) or not grid > 0:
+        raise ValueError(f"bearing_grid: expected a number > 0, got {grid!r}")
+    if isinstance(bp, (int, float)) and not isinstance(bp, bool):
+        bp = [bp]
+    if not isinstance(bp, (list, tuple)) or not all(isinstance(b, int) and not isinstance(b, bool) for b in bp):
+        raise ValueError(f"bearing_params: expected a list of bearing node numbers, got {bp!r}")
     params = RotorParams.from_dict(d)
     if tk is not None and frac is not None:
         raise ValueError("give either theta_known or unbalance_fraction, not both")
@@ -417,7 +573,7 @@ def build_from_dict(plant: dict | None = None) -> RotorModel:
         tk = float(frac) * params.theta
     if measured is not None and (isinstance(measured, str) or not all(isinstance(m, str) for m in measured)):
         raise ValueError(f"measured: expected a list of DOF names, got {measured!r}")
-    return RotorModel(params, measured, red, (0.0, 0.0) if tk is None else tk)
+    return RotorModel(params, measured, red, (0.0, 0.0) if tk is None else tk, bearing_params=bp, bearing_grid=grid)
 
 
 def guyan_error(params: RotorParams | None = None, n_modes: int = 6) -> np.ndarray:

@@ -6,9 +6,10 @@ modes; ``fdi rotor study [--json FILE] [--reduction guyan] [--no-ukf]`` runs the
 and prints its tables; ``fdi rotor make-bags [--out DIR] [--decimate 5]`` simulates the
 measured rotor, the unbalance change and the bearing stiffness drop and writes them as
 MCAP bags ``rotor_*`` (interface in ``docs/ROTOR.md``); ``fdi rotor calibrate [--bags B …]
-[--margin 1.0] [--out config/rotor_detector.yaml]`` calibrates the rotor detector (unbalance:
-vector rule on θ_c, θ_s; bearing: windowed-NIS rule) on fault-free rotor bags and checks it on
-the shipped fault bags. Also ``python -m fdi_ros.tools.rotor``.
+[--margin 1.0] [--noise 1e-7] [--seeds 1000 …] [--out config/rotor_detector.yaml]`` calibrates
+the rotor detector (unbalance: vector rule on θ_c, θ_s; bearing: vector rule on the bearing
+stiffness parameters kb_n2, kb_n10) on fault-free rotor bags, noise-free and with probe noise
+added per seed, and checks it on the shipped bags (with noise, seed 0). Also ``python -m fdi_ros.tools.rotor``.
 """
 from __future__ import annotations
 
@@ -78,8 +79,9 @@ def _calibrate(argv) -> int:
     from ..bagio.actuator_bag import BagError
     from ..bagio.rotor_bag import read_rotor_bag
     from ..estimation.config import ConfigError
-    from ..evaluation.rotor_detect import (ROTOR_TEMPLATE, calibrate_rotor, rotor_detector_yaml,
-                                           run_rotor, summary)
+    from ..evaluation.rotor_detect import (CALIBRATION_NOISE, CALIBRATION_SEEDS, ROTOR_TEMPLATE,
+                                           calibrate_rotor, rotor_detector_yaml, run_rotor, summary,
+                                           with_noise)
     from ..paramfile import ParamFileError, bag_path
     from .common import fail, load_estimator
 
@@ -91,19 +93,31 @@ def _calibrate(argv) -> int:
     ap.add_argument("--check", nargs="*", default=["rotor_measured", "rotor_unbalance_change",
                                                    "rotor_bearing_drop"],
                     help="bags to run the calibrated detector on (report only)")
+    ap.add_argument("--noise", type=float, default=CALIBRATION_NOISE,
+                    help="probe noise σ [m] added to the fault-free bags (default 1e-7; 0: none)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(CALIBRATION_SEEDS),
+                    help="noise seeds (default 1000-1004; the tests use seeds from 0)")
+    ap.add_argument("--check-noise", type=float, default=None,
+                    help="probe noise added to the --check bags (default: --noise), seed 0")
     ap.add_argument("--out", default="config/rotor_detector.yaml")
     a = ap.parse_args(argv)
-    if not a.margin >= 0:
-        ap.error("--margin must be >= 0")
+    if not a.margin >= 0 or not a.noise >= 0:
+        ap.error("--margin and --noise must be >= 0")
     try:
         cfg = load_estimator(a.estimator)
-        data = [read_rotor_bag(_bag(b, bag_path)) for b in a.bags]
+        clean = [read_rotor_bag(_bag(b, bag_path)) for b in a.bags]
     except (ConfigError, ParamFileError, FileNotFoundError, BagError) as e:
         return fail(prog, str(e))
+    data = list(clean)
+    if a.noise > 0:
+        data += [with_noise(d, a.noise, s) for d in clean for s in a.seeds]
     params, worst = calibrate_rotor(cfg, ROTOR_TEMPLATE, data, margin=a.margin)
     text = rotor_detector_yaml(params, {
-        "estimator": cfg.preset, "fault-free bags": a.bags, "margin": a.margin,
+        "estimator": cfg.preset, "fault-free bags": a.bags,
+        "noise": (f"noise-free and {a.noise:g} m, seeds {a.seeds}" if a.noise > 0 else "none"),
+        "margin": a.margin,
         "max alarmable statistic": {f: float(f"{v:.4g}") for f, (v, _) in worst.items()},
+        "where": {f: w for f, (_, w) in worst.items()},
         "floors": "vector rule C >= 5 (the seed's C); nis rule none"})
     Path(a.out).write_text(text)
     for f in params["faults"]:
@@ -116,6 +130,8 @@ def _calibrate(argv) -> int:
         except (FileNotFoundError, BagError) as e:
             print(f"  {b}: skipped ({e})")
             continue
+        cn = a.noise if a.check_noise is None else a.check_noise
+        d = with_noise(d, cn, 0)
         parts = []
         for f, v in summary(run_rotor(d, cfg, params)).items():
             first = "none" if v["first_alarm"] is None else f"{v['first_alarm']:.4f} s"
