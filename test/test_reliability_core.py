@@ -507,3 +507,11 @@ def test_fdi_calibrate_errors_are_one_line(tmp_path, capsys):
                        "--out", str(tmp_path / "o.yaml")])
         _one_line_error(capsys, rc, needle)
     assert not (tmp_path / "o.yaml").exists()
+
+
+def test_fdi_calibrate_refuses_evaluation_seeds(tmp_path, capsys):
+    """Calibration seeds must stay apart from the evaluation seeds (0 up)."""
+    from fdi_ros.tools import calibrate as cal
+    rc = cal.main(["--first-seed", "5", "--out", str(tmp_path / "o.yaml")])
+    _one_line_error(capsys, rc, "--first-seed: must be >= 1000")
+    assert not (tmp_path / "o.yaml").exists()

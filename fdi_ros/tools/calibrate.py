@@ -51,6 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="1,2,3,4")
     ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
     ap.add_argument("--variants", type=int, default=10, help="fault-free random variants per set")
+    ap.add_argument("--first-seed", type=int, default=1000,
+                    help="first calibration seed (default 1000; evaluation uses 0 up)")
     ap.add_argument("--margin", type=float, default=0.1, help="C = max × (1 + margin)")
     ap.add_argument("--nis-gate", type=float, default=40.0)
     ap.add_argument("--tau", type=float, default=0.0, help="rebase: baseline time constant [s]")
@@ -81,8 +83,11 @@ def main(argv=None) -> int:
         src = f"bags {a.bags}"
     else:
         sets = [int(s) for s in a.sets.split(",")]
-        data = calibration_runs(sets, a.seeds, a.variants)
-        src = f"fault-free sets {sets}, seeds 1000..{1000 + a.seeds - 1}, {a.variants} variants per set"
+        if a.first_seed < 1000:
+            return fail(prog, f"--first-seed: must be >= 1000 (seeds below are evaluation seeds), got {a.first_seed}")
+        data = calibration_runs(sets, a.seeds, a.variants, a.first_seed)
+        src = (f"fault-free sets {sets}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
+               f"{a.variants} variants per set")
     from tqdm import tqdm
     bar = tqdm(total=len(data), desc="calibrating", file=sys.stderr, disable=None)
     cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
