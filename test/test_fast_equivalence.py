@@ -3,7 +3,9 @@
 For EKF-L and EKF-NL (shipped presets) on bags/set1..set4, estimate z, σ, innovation and NIS
 of every sample agree to 1e-9: z, σ and the innovation relative to each component's range
 over the run, NIS to 1e-9·(1 + NIS) (1e-7 for the non-shipped Van Loan variant of EKF-NL,
-whose plain computation is itself ill-conditioned). Also: the EKFConfig default backend is the plain path (the shipped tuned presets say auto), the
+whose plain computation is itself ill-conditioned). The whole-stream compiled loop
+(``ParameterEKF.run_arrays``, used by the offline evaluation) equals the plain path to the
+same tolerance and the compiled per-step path exactly, and refuses what it cannot do. Also: the EKFConfig default backend is the plain path (the shipped tuned presets say auto), the
 rejection errors are the same, bounds on θ (plain update) and the NIS guard still work.
 """
 from __future__ import annotations
@@ -125,3 +127,57 @@ def test_fast_guard_and_backend_option(bags):
     # auto on a model without a compiled path falls back to the plain path
     rc = EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "auto"})
     assert ParameterEKF(rc)._fast is None
+
+
+@pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
+def test_whole_stream_loop_equals_plain_and_per_step(preset, bags):
+    """``ParameterEKF.run_arrays`` (one compiled loop over the stream, used by the offline
+    evaluation) equals the plain path to 1e-9 and the compiled per-step path exactly."""
+    cfg = dataclasses.replace(load_estimator(preset), backend="numpy")
+    fcfg = dataclasses.replace(cfg, backend="numba")
+    for name, (t, Y, U) in bags.items():
+        plain = _run(ParameterEKF(cfg), t, Y, U)
+        stepped = _run(ParameterEKF(fcfg), t, Y, U)
+        e = ParameterEKF(fcfg)
+        got = e.run_arrays(t, Y, U)
+        assert got is not None, f"{preset} {name}: stream loop refused clean data"
+        Z, SIG, NIS, INN = got
+        stream = {"z": Z, "sigma": SIG, "innovation": INN, "nis": NIS}
+        _assert_same(plain, stream, f"{preset} {name} stream vs plain")
+        for key in ("z", "sigma", "innovation", "nis"):
+            np.testing.assert_array_equal(stream[key], stepped[key])
+        assert e.steps == len(t) and e.t == float(t[-1])
+        # the filter continues from the stream's end as if it had been stepped
+        ref = ParameterEKF(fcfg)
+        _run(ref, t, Y, U)
+        np.testing.assert_array_equal(e.P, ref.P)
+        a, b = e.step(float(t[-1]) + 0.01, Y[0], U[0]), ref.step(float(t[-1]) + 0.01, Y[0], U[0])
+        np.testing.assert_array_equal(a.z, b.z)
+
+
+def test_whole_stream_loop_refuses_what_it_cannot_do(bags):
+    t, Y, U = bags["set3"]
+    cfg = dataclasses.replace(load_estimator("ekf_nl"), backend="numba")
+    assert ParameterEKF(dataclasses.replace(cfg, backend="numpy")).run_arrays(t, Y, U) is None
+    assert ParameterEKF(dataclasses.replace(cfg, guard_nis=5.0)).run_arrays(t, Y, U) is None
+    assert ParameterEKF(dataclasses.replace(cfg, theta_min=np.array([-0.05, -np.inf]),
+                                            theta_max=np.array([1.0, np.inf]))).run_arrays(t, Y, U) is None
+    Yn = Y.copy()
+    Yn[10, 0] = np.nan
+    assert ParameterEKF(cfg).run_arrays(t, Yn, U) is None
+    t2 = t.copy()
+    t2[20] = t2[19]
+    assert ParameterEKF(cfg).run_arrays(t2, Y, U) is None
+    t3 = t.copy()
+    t3[50:] += 5.0        # a gap above max_gap
+    assert ParameterEKF(cfg).run_arrays(t3, Y, U) is None
+    e = ParameterEKF(cfg)
+    e.step(0.0, Y[0], U[0])
+    assert e.run_arrays(t, Y, U) is None          # only from a freshly reset filter
+    # a sample that overflows the filter (the per-step path raises FilterOverflow there):
+    # refused, filter state untouched
+    Y2 = Y.copy()
+    Y2[30] = 1e300
+    e = ParameterEKF(cfg)
+    assert e.run_arrays(t, Y2, U) is None
+    assert e.t is None and e.steps == 0

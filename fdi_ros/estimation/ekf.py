@@ -275,6 +275,10 @@ class ParameterEKF:
         but absurd data (e.g. a command of 1e300) overflows the estimate or P: the filter
         is then re-initialised (it restarts at the next sample) instead of being stuck.
         """
+        fast = self._fast
+        if fast is not None and not fast._bounded:
+            # compiled path (config.backend): same checks, guard and overflow rule inside
+            return fast.step(t, y, u)
         res = self._step(t, y, u)
         if not (np.isfinite(res.nis) and np.all(np.isfinite(self.z)) and np.all(np.isfinite(self.P))):
             self.reset()
@@ -282,7 +286,7 @@ class ParameterEKF:
                                  "finite: absurd measurement or command): filter re-initialised")
         return res
 
-    def _step(self, t: float, y, u) -> StepResult:
+    def _check_gap(self, t) -> None:
         if self.t is not None and self.config.max_gap > 0:
             try:
                 gap = float(t) - self.t
@@ -292,6 +296,9 @@ class ParameterEKF:
                 raise TimeGap(f"time stamp {float(t):.6f} s is {gap:.6g} s after the previous one "
                               f"({self.t:.6f} s), more than max_gap {self.config.max_gap:g} s: "
                               f"not predicted across")
+
+    def _step(self, t: float, y, u) -> StepResult:
+        self._check_gap(t)
         if self._fast is not None:  # compiled path (config.backend), same semantics
             res = self._fast.step(t, y, u)
             if res is not None:
@@ -317,6 +324,15 @@ class ParameterEKF:
         return StepResult(t=float(t), z=self.z.copy(), sigma=sigma, innovation=r, S=S, nis=nis,
                           names=self.names, output_names=self.output_names, reset=was_reset,
                           guard_tripped=tripped)
+
+    def run_arrays(self, t, Y, U):
+        """Run a freshly reset filter over arrays (K,), (K, ny), (K, nu) in one compiled loop:
+        (Z, SIG, NIS, INN) per sample, equal to :meth:`step` sample by sample, or None when
+        that is not possible here (plain backend, bounds, NIS guard, bad or non-finite input,
+        time not increasing, a gap above ``max_gap``): then step sample by sample."""
+        if self._fast is None:
+            return None
+        return self._fast.run_arrays(t, Y, U)
 
     def _guard(self, nis: float) -> bool:
         """Divergence guard: a window of NIS far above its χ² mean resets the filter."""

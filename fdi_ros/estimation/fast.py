@@ -24,6 +24,8 @@ from ..models import actuator_jit as aj
 from ..models.actuator_jit import njit
 
 BACKENDS = ("numpy", "numba", "auto")
+_F8 = np.dtype(np.float64)
+_ekf = None   # fdi_ros.estimation.ekf, bound by FastPath (circular import)
 
 
 # ----------------------------------------------------------------------- small dense kernels
@@ -409,6 +411,664 @@ def update_linear_h(z, P, y, H, R):
     return zn, Pn, r, S, nis
 
 
+# ----------------------------------------------------------------------- preallocated kernels
+# The per-step and whole-stream kernels below take every temporary from one flat workspace
+# ``W`` and write every output into preallocated arrays: no allocation, no array boxing per
+# step. They compute the functions above (same algorithms, same operation order); matrix
+# products skip zero left-hand entries (the augmented matrices are block-triangular and
+# sparse), which changes no result.
+@njit(cache=True, nogil=True)
+def _take(W, o, r, c):
+    return W[o:o + r * c].reshape((r, c)), o + r * c
+
+
+@njit(cache=True, nogil=True)
+def _mm(A, B, C):
+    """C = A @ B (C preallocated, not aliasing A or B)."""
+    n, m = A.shape
+    p = B.shape[1]
+    for i in range(n):
+        for j in range(p):
+            C[i, j] = 0.0
+        for k in range(m):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(p):
+                    C[i, j] += a * B[k, j]
+
+
+@njit(cache=True, nogil=True)
+def _mm_bt(A, B, C):
+    """C = A @ Bᵀ (same summation order as ``_matmul(A, B.T)``)."""
+    n, m = A.shape
+    p = B.shape[0]
+    for i in range(n):
+        for j in range(p):
+            C[i, j] = 0.0
+        for k in range(m):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(p):
+                    C[i, j] += a * B[j, k]
+
+
+@njit(cache=True, nogil=True)
+def _lu_solve_ws(A, B, LU, X):
+    """X = A⁻¹ B by LU with partial pivoting (``_lu_solve`` into buffers)."""
+    n = A.shape[0]
+    m = B.shape[1]
+    for i in range(n):
+        for j in range(n):
+            LU[i, j] = A[i, j]
+        for j in range(m):
+            X[i, j] = B[i, j]
+    for k in range(n):
+        piv = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            v = abs(LU[i, k])
+            if v > big:
+                big = v
+                piv = i
+        if piv != k:
+            for j in range(n):
+                t = LU[k, j]
+                LU[k, j] = LU[piv, j]
+                LU[piv, j] = t
+            for j in range(m):
+                t = X[k, j]
+                X[k, j] = X[piv, j]
+                X[piv, j] = t
+        d = LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] / d
+            if f != 0.0:
+                LU[i, k] = f
+                for j in range(k + 1, n):
+                    LU[i, j] -= f * LU[k, j]
+                for j in range(m):
+                    X[i, j] -= f * X[k, j]
+    for k in range(n - 1, -1, -1):
+        d = LU[k, k]
+        for j in range(m):
+            s = X[k, j]
+            for i in range(k + 1, n):
+                s -= LU[k, i] * X[i, j]
+            X[k, j] = s / d
+
+
+@njit(cache=True, nogil=True)
+def _ell_ws(A, scale, nrmA, m, cm, v, w):
+    """``_ell(A·scale, nrmA, m, cm)`` with work vectors v, w."""
+    n = A.shape[0]
+    if nrmA == 0.0:
+        return 0
+    for i in range(n):
+        v[i] = 1.0
+    for _ in range(2 * m + 1):
+        for j in range(n):
+            w[j] = 0.0
+        for i in range(n):
+            vi = v[i]
+            for j in range(n):
+                w[j] += vi * abs(A[i, j] * scale)
+        for j in range(n):
+            v[j] = w[j]
+    an = 0.0
+    for j in range(n):
+        if v[j] > an:
+            an = v[j]
+    if an == 0.0:
+        return 0
+    alpha = an / (nrmA * cm)
+    val = int(math.ceil(math.log2(alpha / 2.0 ** -53) / (2 * m)))
+    return max(val, 0)
+
+
+@njit(cache=True, nogil=True)
+def _pade_low(A, Pw, b, p, T1, U, V, R, LU):
+    """Padé order p ∈ {3,5,7,9} from the even powers Pw[0]=I, Pw[1]=A², …: R = e^A."""
+    m = A.shape[0]
+    h = (p - 1) // 2
+    for i in range(m):
+        for j in range(m):
+            su = b[p] * Pw[h, i, j]
+            sv = b[p - 1] * Pw[h, i, j]
+            for k in range(h - 1, -1, -1):
+                su = su + b[2 * k + 1] * Pw[k, i, j]
+                sv = sv + b[2 * k] * Pw[k, i, j]
+            T1[i, j] = su
+            V[i, j] = sv
+    _mm(A, T1, U)
+    for i in range(m):
+        for j in range(m):
+            T1[i, j] = V[i, j] - U[i, j]
+            V[i, j] = V[i, j] + U[i, j]
+    _lu_solve_ws(T1, V, LU, R)
+
+
+@njit(cache=True, nogil=True)
+def expm_ws(A, R, W):
+    """R = e^A: :func:`expm_pade` (Al-Mohy & Higham 2009) with every temporary in the flat
+    workspace W (at least ``12·m² + 2·m`` floats for A m×m)."""
+    m = A.shape[0]
+    mm = m * m
+    Pw = W[0:5 * mm].reshape((5, m, m))   # I, A², A⁴, A⁶, A⁸
+    o = 5 * mm
+    T1, o = _take(W, o, m, m)
+    T2, o = _take(W, o, m, m)
+    U, o = _take(W, o, m, m)
+    V, o = _take(W, o, m, m)
+    LU, o = _take(W, o, m, m)
+    S2, o = _take(W, o, m, m)
+    v = W[o:o + m]
+    w = W[o + m:o + 2 * m]
+    for i in range(m):
+        for j in range(m):
+            Pw[0, i, j] = 0.0
+        Pw[0, i, i] = 1.0
+    A2 = Pw[1]
+    A4 = Pw[2]
+    A6 = Pw[3]
+    A8 = Pw[4]
+    nrmA = _norm1(A)
+    _mm(A, A, A2)
+    _mm(A2, A2, A4)
+    _mm(A4, A2, A6)
+    d4 = _norm1(A4) ** 0.25
+    d6 = _norm1(A6) ** (1.0 / 6.0)
+    eta1 = max(d4, d6)
+    if eta1 < _THETA[0] and _ell_ws(A, 1.0, nrmA, 3, _ELL_C[0], v, w) == 0:
+        _pade_low(A, Pw, _B3, 3, T1, U, V, R, LU)
+        return
+    if eta1 < _THETA[1] and _ell_ws(A, 1.0, nrmA, 5, _ELL_C[1], v, w) == 0:
+        _pade_low(A, Pw, _B5, 5, T1, U, V, R, LU)
+        return
+    _mm(A4, A4, A8)
+    d8 = _norm1(A8) ** 0.125
+    eta3 = max(d6, d8)
+    if eta3 < _THETA[2] and _ell_ws(A, 1.0, nrmA, 7, _ELL_C[2], v, w) == 0:
+        _pade_low(A, Pw, _B7, 7, T1, U, V, R, LU)
+        return
+    if eta3 < _THETA[3] and _ell_ws(A, 1.0, nrmA, 9, _ELL_C[3], v, w) == 0:
+        _pade_low(A, Pw, _B9, 9, T1, U, V, R, LU)
+        return
+    _mm(A4, A6, T1)
+    d10 = _norm1(T1) ** 0.1
+    eta4 = max(d8, d10)
+    eta5 = min(eta3, eta4)
+    if eta5 == 0.0:
+        s = 0
+    else:
+        s = max(int(math.ceil(math.log2(eta5 / 4.25))), 0)
+    sc = 2.0 ** -s
+    s = s + _ell_ws(A, sc, nrmA * sc, 13, _ELL_C[4], v, w)
+    c1 = 2.0 ** -s
+    c2 = 2.0 ** (-2 * s)
+    c4 = 2.0 ** (-4 * s)
+    c6 = 2.0 ** (-6 * s)
+    b = _B13
+    # B = A·c1 → U; B2, B4, B6 scaled on the fly
+    for i in range(m):
+        for j in range(m):
+            b2 = A2[i, j] * c2
+            b4 = A4[i, j] * c4
+            b6 = A6[i, j] * c6
+            T1[i, j] = b[13] * b6 + b[11] * b4 + b[9] * b2          # for U2
+            T2[i, j] = b[12] * b6 + b[10] * b4 + b[8] * b2          # for V2
+            S2[i, j] = b6
+            LU[i, j] = A[i, j] * c1
+    _mm(S2, T1, U)      # U2
+    _mm(S2, T2, V)      # V2
+    for i in range(m):
+        for j in range(m):
+            b2 = A2[i, j] * c2
+            b4 = A4[i, j] * c4
+            b6 = S2[i, j]
+            T1[i, j] = U[i, j] + b[7] * b6 + b[5] * b4 + b[3] * b2 + b[1] * Pw[0, i, j]
+            V[i, j] = V[i, j] + b[6] * b6 + b[4] * b4 + b[2] * b2 + b[0] * Pw[0, i, j]
+    _mm(LU, T1, U)      # U = B·(…)
+    for i in range(m):
+        for j in range(m):
+            T1[i, j] = V[i, j] - U[i, j]
+            T2[i, j] = V[i, j] + U[i, j]
+    src = R
+    dst = S2
+    if s % 2 == 1:   # squarings ping-pong between R and S2; end in R
+        src = S2
+        dst = R
+    _lu_solve_ws(T1, T2, LU, src)
+    for _ in range(s):
+        _mm(src, src, dst)
+        tmp = src
+        src = dst
+        dst = tmp
+
+
+@njit(cache=True, nogil=True)
+def _integrate_ws(kind, z, u, dt, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx, k1, k2, k3, k4, tmp, p):
+    """``_integrate`` in place on z with work vectors."""
+    n = z.shape[0]
+    h = dt / nsteps
+    x = z
+    for _ in range(nsteps):
+        if kind == 1:
+            _aug_soft(x, u[0], q, Ft, thidx, nx, k1)
+        else:
+            _aug_linear_ws(x, u, A, Bp, Bu, Ft, thidx, nx, k1, p)
+        if not rk4:
+            for i in range(n):
+                x[i] = x[i] + h * k1[i]
+            continue
+        for i in range(n):
+            tmp[i] = x[i] + 0.5 * h * k1[i]
+        if kind == 1:
+            _aug_soft(tmp, u[0], q, Ft, thidx, nx, k2)
+        else:
+            _aug_linear_ws(tmp, u, A, Bp, Bu, Ft, thidx, nx, k2, p)
+        for i in range(n):
+            tmp[i] = x[i] + 0.5 * h * k2[i]
+        if kind == 1:
+            _aug_soft(tmp, u[0], q, Ft, thidx, nx, k3)
+        else:
+            _aug_linear_ws(tmp, u, A, Bp, Bu, Ft, thidx, nx, k3, p)
+        for i in range(n):
+            tmp[i] = x[i] + h * k3[i]
+        if kind == 1:
+            _aug_soft(tmp, u[0], q, Ft, thidx, nx, k4)
+        else:
+            _aug_linear_ws(tmp, u, A, Bp, Bu, Ft, thidx, nx, k4, p)
+        c = h / 6.0
+        for i in range(n):
+            x[i] = x[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True, nogil=True)
+def _soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
+    """``actuator_jit.soft_f`` on scalars (same expressions, same order)."""
+    Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, vs, Jm, Qcl, Jl, tauf = (
+        q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12], q[13])
+    e = n_f - n_m
+    i_ref = Kr * (e + i2 / taui) + p0
+    i_m = imax * math.tanh(i_ref / imax)
+    Qg = kg * (s0 - s_l) + dg * (n_m / N - n_l)
+    dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m / vs) - Qg / N) / Jm
+    dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l / vs)) / Jl
+    return (u0 - n_f) / tauf, e, dn_m, dn_l, n_m / N, n_l
+
+
+@njit(cache=True, nogil=True)
+def _integrate_soft(z, u0, dt, nsteps, rk4, q, Ft, thidx, nx):
+    """``_integrate`` for the soft model (kind 1) in place on z, every stage in scalars
+    (the same arithmetic as the array version: x + (0.5·h)·k, x + (h/6)·(k1 + 2k2 + 2k3 + k4))."""
+    n = z.shape[0]
+    nt = n - nx
+    h = dt / nsteps
+    hh = 0.5 * h
+    c = h / 6.0
+    # θ slots: up to the model's 3 parameters; j0/j2 = slots of f_a (p0) and Q_l (p2)
+    j0 = -1
+    j2 = -1
+    for j in range(nt):
+        if thidx[j] == 0:
+            j0 = j
+        elif thidx[j] == 2:
+            j2 = j
+    f0 = Ft[0] if nt > 0 else 0.0
+    f1 = Ft[1] if nt > 1 else 0.0
+    f2 = Ft[2] if nt > 2 else 0.0
+    x0, x1, x2, x3, x4, x5 = z[0], z[1], z[2], z[3], z[4], z[5]
+    t0 = z[nx] if nt > 0 else 0.0
+    t1 = z[nx + 1] if nt > 1 else 0.0
+    t2 = z[nx + 2] if nt > 2 else 0.0
+    for _ in range(nsteps):
+        p0 = t0 if j0 == 0 else (t1 if j0 == 1 else (t2 if j0 == 2 else 0.0))
+        p2 = t0 if j2 == 0 else (t1 if j2 == 1 else (t2 if j2 == 2 else 0.0))
+        a0, a1, a2, a3, a4, a5 = _soft_rhs(q, u0, p0, p2, x0, x1, x2, x3, x4, x5)
+        b0 = f0 * t0
+        b1 = f1 * t1
+        b2 = f2 * t2
+        if not rk4:
+            x0 = x0 + h * a0
+            x1 = x1 + h * a1
+            x2 = x2 + h * a2
+            x3 = x3 + h * a3
+            x4 = x4 + h * a4
+            x5 = x5 + h * a5
+            t0 = t0 + h * b0
+            t1 = t1 + h * b1
+            t2 = t2 + h * b2
+            continue
+        # stage 2
+        y0 = x0 + hh * a0
+        y1 = x1 + hh * a1
+        y2 = x2 + hh * a2
+        y3 = x3 + hh * a3
+        y4 = x4 + hh * a4
+        y5 = x5 + hh * a5
+        u_0 = t0 + hh * b0
+        u_1 = t1 + hh * b1
+        u_2 = t2 + hh * b2
+        p0 = u_0 if j0 == 0 else (u_1 if j0 == 1 else (u_2 if j0 == 2 else 0.0))
+        p2 = u_0 if j2 == 0 else (u_1 if j2 == 1 else (u_2 if j2 == 2 else 0.0))
+        c0, c1, c2, c3, c4, c5 = _soft_rhs(q, u0, p0, p2, y0, y1, y2, y3, y4, y5)
+        d0 = f0 * u_0
+        d1 = f1 * u_1
+        d2 = f2 * u_2
+        # stage 3
+        y0 = x0 + hh * c0
+        y1 = x1 + hh * c1
+        y2 = x2 + hh * c2
+        y3 = x3 + hh * c3
+        y4 = x4 + hh * c4
+        y5 = x5 + hh * c5
+        u_0 = t0 + hh * d0
+        u_1 = t1 + hh * d1
+        u_2 = t2 + hh * d2
+        p0 = u_0 if j0 == 0 else (u_1 if j0 == 1 else (u_2 if j0 == 2 else 0.0))
+        p2 = u_0 if j2 == 0 else (u_1 if j2 == 1 else (u_2 if j2 == 2 else 0.0))
+        e0, e1, e2, e3, e4, e5 = _soft_rhs(q, u0, p0, p2, y0, y1, y2, y3, y4, y5)
+        g0 = f0 * u_0
+        g1 = f1 * u_1
+        g2 = f2 * u_2
+        # stage 4
+        y0 = x0 + h * e0
+        y1 = x1 + h * e1
+        y2 = x2 + h * e2
+        y3 = x3 + h * e3
+        y4 = x4 + h * e4
+        y5 = x5 + h * e5
+        u_0 = t0 + h * g0
+        u_1 = t1 + h * g1
+        u_2 = t2 + h * g2
+        p0 = u_0 if j0 == 0 else (u_1 if j0 == 1 else (u_2 if j0 == 2 else 0.0))
+        p2 = u_0 if j2 == 0 else (u_1 if j2 == 1 else (u_2 if j2 == 2 else 0.0))
+        r0, r1, r2, r3, r4, r5 = _soft_rhs(q, u0, p0, p2, y0, y1, y2, y3, y4, y5)
+        w0 = f0 * u_0
+        w1 = f1 * u_1
+        w2 = f2 * u_2
+        x0 = x0 + c * (a0 + 2.0 * c0 + 2.0 * e0 + r0)
+        x1 = x1 + c * (a1 + 2.0 * c1 + 2.0 * e1 + r1)
+        x2 = x2 + c * (a2 + 2.0 * c2 + 2.0 * e2 + r2)
+        x3 = x3 + c * (a3 + 2.0 * c3 + 2.0 * e3 + r3)
+        x4 = x4 + c * (a4 + 2.0 * c4 + 2.0 * e4 + r4)
+        x5 = x5 + c * (a5 + 2.0 * c5 + 2.0 * e5 + r5)
+        t0 = t0 + c * (b0 + 2.0 * d0 + 2.0 * g0 + w0)
+        t1 = t1 + c * (b1 + 2.0 * d1 + 2.0 * g1 + w1)
+        t2 = t2 + c * (b2 + 2.0 * d2 + 2.0 * g2 + w2)
+    z[0], z[1], z[2], z[3], z[4], z[5] = x0, x1, x2, x3, x4, x5
+    if nt > 0:
+        z[nx] = t0
+    if nt > 1:
+        z[nx + 1] = t1
+    if nt > 2:
+        z[nx + 2] = t2
+
+
+@njit(cache=True, nogil=True)
+def _aug_linear_ws(z, u, A, Bp, Bu, Ft, thidx, nx, out, p):
+    n = z.shape[0]
+    npar = Bp.shape[1]
+    for j in range(npar):
+        p[j] = 0.0
+    for j in range(n - nx):
+        p[thidx[j]] = z[nx + j]
+    for i in range(nx):
+        sx = 0.0
+        for j in range(nx):
+            sx += z[j] * A[i, j]
+        su = 0.0
+        for j in range(u.shape[0]):
+            su += u[j] * Bu[i, j]
+        sp = 0.0
+        for j in range(npar):
+            sp += p[j] * Bp[i, j]
+        out[i] = sx + su + sp
+    for j in range(n - nx):
+        out[nx + j] = Ft[j] * z[nx + j]
+
+
+@njit(cache=True, nogil=True)
+def _soft_disc_ws(z, dt, q, Ft, thidx, nx, Qc, Bu, s2, Phi, Qd, W):
+    """(Φ, Qd) of the soft model at z into Phi, Qd (``_soft_disc`` without Van Loan)."""
+    n = z.shape[0]
+    nu = Bu.shape[1]
+    nt = n - nx
+    N = n + nu if s2 > 0.0 else n
+    o = 0
+    Ax, o = _take(W, o, nx, nx)
+    Bpx, o = _take(W, o, nx, 3)
+    G, o = _take(W, o, N, N)
+    E, o = _take(W, o, N, N)
+    for i in range(nx):
+        for j in range(nx):
+            Ax[i, j] = 0.0
+        for j in range(3):
+            Bpx[i, j] = 0.0
+    p0 = 0.0
+    for j in range(nt):
+        if thidx[j] == 0:
+            p0 = z[nx + j]
+    aj.soft_jacobians(z, p0, q, Ax, Bpx)
+    for i in range(N):
+        for j in range(N):
+            G[i, j] = 0.0
+    for i in range(nx):
+        for j in range(nx):
+            G[i, j] = Ax[i, j] * dt
+        for j in range(nt):
+            G[i, nx + j] = Bpx[i, thidx[j]] * dt
+    for j in range(nt):
+        G[nx + j, nx + j] = Ft[j] * dt
+    if s2 > 0.0:
+        for i in range(nx):
+            for j in range(nu):
+                G[i, n + j] = Bu[i, j] * dt
+    expm_ws(G, E, W[o:])
+    for i in range(n):
+        for j in range(n):
+            Phi[i, j] = E[i, j]
+    for i in range(n):
+        for j in range(n):
+            v = Qc[i, j] * dt
+            if s2 > 0.0:
+                g = 0.0
+                for k in range(nu):
+                    g += E[i, n + k] * E[j, n + k]
+                v = v + s2 * g
+            Qd[i, j] = v
+
+
+@njit(cache=True, nogil=True)
+def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx,
+             Qc, s2, van_loan, Phi_c, Qd_c, H, R, W, zo, so, ro, So):
+    """One predict (when ``predict``) + Joseph update in place on z, P; writes σ into so, the
+    innovation into ro, S into So; returns (NIS, finite) where finite says z⁺, P⁺ and NIS
+    are all finite."""
+    n = z.shape[0]
+    ny = y.shape[0]
+    o = 0
+    Phi, o = _take(W, o, n, n)
+    Qd, o = _take(W, o, n, n)
+    T, o = _take(W, o, n, n)
+    M, o = _take(W, o, n, n)
+    vec, o = _take(W, o, 6, n)
+    PHt, o = _take(W, o, n, ny)
+    K, o = _take(W, o, n, ny)
+    Kt, o = _take(W, o, ny, n)
+    Xs, o = _take(W, o, ny, n)
+    LU, o = _take(W, o, ny, ny)
+    KR, o = _take(W, o, n, ny)
+    wv, o = _take(W, o, ny, 1)
+    rv, o = _take(W, o, ny, 1)
+    Wr = W[o:]
+    if predict:
+        if kind == 1:
+            if van_loan:
+                Ph, Qq = _soft_disc(z, dt, q, Ft, thidx, nx, Qc, Bu, s2, van_loan)
+                for i in range(n):
+                    for j in range(n):
+                        Phi[i, j] = Ph[i, j]
+                        Qd[i, j] = Qq[i, j]
+            else:
+                _soft_disc_ws(z, dt, q, Ft, thidx, nx, Qc, Bu, s2, Phi, Qd, Wr)
+        else:
+            for i in range(n):
+                for j in range(n):
+                    Phi[i, j] = Phi_c[i, j]
+                    Qd[i, j] = Qd_c[i, j]
+        if kind == 1:
+            _integrate_soft(z, u[0], dt, nsteps, rk4, q, Ft, thidx, nx)
+        else:
+            _integrate_ws(kind, z, u, dt, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx,
+                          vec[0], vec[1], vec[2], vec[3], vec[4], vec[5])
+        # P⁻ = 0.5 (M + Mᵀ), M = Φ P Φᵀ + Qd
+        _mm(Phi, P, T)
+        _mm_bt(T, Phi, M)
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = M[i, j] + Qd[i, j]
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = 0.5 * (M[i, j] + M[j, i])
+    # update (update_linear_h)
+    for i in range(ny):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * z[j]
+        ro[i] = y[i] - s
+        rv[i, 0] = ro[i]
+    _mm_bt(P, H, PHt)
+    for i in range(ny):
+        for j in range(ny):
+            s = 0.0
+            for k in range(n):
+                if H[i, k] != 0.0:
+                    s += H[i, k] * PHt[k, j]
+            LU[i, j] = s + R[i, j]
+    for i in range(ny):
+        for j in range(ny):
+            So[i, j] = 0.5 * (LU[i, j] + LU[j, i])
+    for i in range(ny):
+        for j in range(n):
+            Kt[i, j] = PHt[j, i]
+    # Kᵀ = S⁻¹ (P Hᵀ)ᵀ
+    _lu_solve_ws(So, Kt, LU, Xs)
+    for i in range(n):
+        for j in range(ny):
+            K[i, j] = Xs[j, i]
+    for i in range(n):
+        s = 0.0
+        for j in range(ny):
+            s += K[i, j] * ro[j]
+        z[i] += s
+    # IKH = I − K H  (into Phi: no longer needed)
+    IKH = Phi
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(ny):
+                if K[i, k] != 0.0:
+                    s += K[i, k] * H[k, j]
+            IKH[i, j] = (1.0 if i == j else 0.0) - s
+    _mm(IKH, P, T)
+    _mm_bt(T, IKH, M)
+    _mm(K, R, KR)
+    _mm_bt(KR, K, Qd)       # Qd no longer needed: holds K R Kᵀ
+    finite = True
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = M[i, j] + Qd[i, j]
+    for i in range(n):
+        for j in range(n):
+            v = 0.5 * (M[i, j] + M[j, i])
+            P[i, j] = v
+            if not math.isfinite(v):
+                finite = False
+    _lu_solve_ws(So, rv, LU, wv)
+    nis = 0.0
+    for i in range(ny):
+        nis += ro[i] * wv[i, 0]
+    if not math.isfinite(nis):
+        finite = False
+    for i in range(n):
+        zo[i] = z[i]
+        if not math.isfinite(z[i]):
+            finite = False
+        so[i] = math.sqrt(max(P[i, i], 0.0))
+    return nis, finite
+
+
+@njit(cache=True, nogil=True)
+def _unpack(C, n, nx, nu, ny):
+    nt = n - nx
+    o = 0
+    q = C[o:o + 14]
+    o += 14
+    A, o = _take(C, o, nx, nx)
+    Bp, o = _take(C, o, nx, 3)
+    Bu, o = _take(C, o, nx, nu)
+    Ft = C[o:o + nt]
+    o += nt
+    Qc, o = _take(C, o, n, n)
+    H, o = _take(C, o, ny, n)
+    R, o = _take(C, o, ny, ny)
+    Phi_c, o = _take(C, o, n, n)
+    Qd_c, o = _take(C, o, n, n)
+    return q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c
+
+
+@njit(cache=True, nogil=True)
+def step_packed(kind, z, P, u, y, dt, predict, nsteps, rk4, van_loan, nx, s2, thidx, C, W, out):
+    """``_step_ws`` with the constants packed in C (``FastPath._pack``) and the outputs packed
+    in ``out = [z⁺ (n), σ (n), r (ny), S (ny²), NIS, finite]``; z, P updated in place."""
+    n = z.shape[0]
+    ny = y.shape[0]
+    q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c = _unpack(C, n, nx, u.shape[0], ny)
+    zo = out[0:n]
+    so = out[n:2 * n]
+    ro = out[2 * n:2 * n + ny]
+    So = out[2 * n + ny:2 * n + ny + ny * ny].reshape((ny, ny))
+    nis, fin = _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx,
+                        Qc, s2, van_loan, Phi_c, Qd_c, H, R, W, zo, so, ro, So)
+    k = 2 * n + ny + ny * ny
+    out[k] = nis
+    out[k + 1] = 1.0 if fin else 0.0
+
+
+@njit(cache=True, nogil=True)
+def run_stream(kind, t, Y, U, z, P, Ts, substeps, rk4, van_loan, nx, s2, thidx, C, W,
+               PhiS, QdS, didx, Z, SIG, NIS, INN):
+    """The whole stream through ``_step_ws`` in one compiled loop, from a freshly reset
+    filter (z, P updated in place): sample 0 is an update only, sample k predicts over
+    t[k] − t[k−1] with U[k−1] (Φ, Qd of the linear model from PhiS/QdS[didx[k]]). Fills Z,
+    SIG, NIS, INN row by row; returns the number of samples done (< K at the first sample
+    whose result is not finite: the caller falls back to the checked per-step path)."""
+    K = t.shape[0]
+    n = z.shape[0]
+    ny = Y.shape[1]
+    q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c = _unpack(C, n, nx, U.shape[1], ny)
+    S = np.empty((ny, ny))
+    for k in range(K):
+        predict = k > 0
+        dt = 1.0
+        nsteps = 1
+        if predict:
+            dt = t[k] - t[k - 1]
+            nsteps = max(1, int(math.ceil(substeps * dt / Ts - 1e-9)))
+            if kind == 0:
+                Phi_c = PhiS[didx[k]]
+                Qd_c = QdS[didx[k]]
+        uk = U[k - 1] if predict else U[0]
+        nis, fin = _step_ws(kind, z, P, uk, Y[k], dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft,
+                            thidx, nx, Qc, s2, van_loan, Phi_c, Qd_c, H, R, W, Z[k], SIG[k],
+                            INN[k], S)
+        NIS[k] = nis
+        if not fin:
+            return k
+    return K
+
+
 # ----------------------------------------------------------------------- glue
 class FastPath:
     """Per-filter constants and the calls the ``ParameterEKF`` hooks make."""
@@ -450,6 +1110,43 @@ class FastPath:
         self.R = np.ascontiguousarray(c.R, float)
         self._bounded = c.theta_min is not None and (
             np.any(np.isfinite(c.theta_min)) or np.any(np.isfinite(np.asarray(c.theta_max))))
+        self._pack()
+
+    def _pack(self) -> None:
+        """Constants in one float array C (the layout ``_unpack`` reads), a workspace W and
+        the packed output buffer: the per-step call passes few arrays and allocates none."""
+        ekf = self.ekf
+        n, nx, nu, ny = ekf.n, self.nx, self.Bu.shape[1], self.H.shape[0]
+        A = self.A if self.kind == "linear" else np.zeros((nx, nx))
+        Bp = self.Bp if self.kind == "linear" else np.zeros((nx, 3))
+        q = np.zeros(14)
+        q[: self.q.size] = self.q
+        parts = [q, A, Bp, self.Bu, self.Ft, self.Qc, self.H, self.R, np.zeros((n, n)), np.zeros((n, n))]
+        self.C = np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(x, float)) for x in parts]))
+        self._phi_off = self.C.size - 2 * n * n
+        self._phi_key = None
+        self.W = np.zeros(64 * (n + nu) ** 2 + 64)
+        self.out = np.zeros(2 * n + ny + ny * ny + 2)
+        self._n, self._ny, self._nu = n, ny, nu
+        self._kcode = 1 if self.kind == "soft" else 0
+        self._last_dt = None
+        self._last_ns = 1
+        c = ekf.config
+        self._max_gap = c.max_gap if c.max_gap > 0 else math.inf
+        self._guard_on = c.guard_nis > 0
+        global _ekf
+        from . import ekf as _ekf_mod
+        _ekf = _ekf_mod
+
+    def _set_linear_disc(self, dt: float) -> None:
+        key = round(float(dt), 12)
+        if key != self._phi_key:
+            Phi, Qd = self._linear_disc(dt)
+            n2 = self._n * self._n
+            o = self._phi_off
+            self.C[o:o + n2] = Phi.ravel()
+            self.C[o + n2:o + 2 * n2] = Qd.ravel()
+            self._phi_key = key
 
     def _nsteps(self, dt: float) -> int:
         # the plain path's rule (ParameterEKF.predict)
@@ -508,49 +1205,122 @@ class FastPath:
     def step(self, t, y, u):
         """``ParameterEKF.step`` in one compiled call, or None when the plain step must run
         (bounds on θ). Same checks and errors (they are delegated to ``ParameterEKF._check``
-        whenever an input looks wrong), same guard (``ParameterEKF._guard``), same result."""
+        / ``_check_gap`` whenever an input looks wrong), same guard (``ParameterEKF._guard``),
+        same overflow handling (``FilterOverflow`` after a reset), same result. z and P are
+        updated in place; the result's arrays are views of one fresh copy of the output
+        buffer."""
         if self._bounded:
             return None
-        from .ekf import RejectedSample, StepResult
         ekf = self.ekf
-        m = ekf.model
-        ya = np.asarray(y, dtype=float) if isinstance(y, np.ndarray) else None
-        ua = np.asarray(u, dtype=float) if isinstance(u, np.ndarray) else None
-        if (ya is None or ua is None or ya.ndim != 1 or ua.ndim != 1 or ya.shape[0] != m.ny
-                or ua.shape[0] != m.nu
+        ny, nu = self._ny, self._nu
+        tp = ekf.t
+        was_reset = tp is None
+        if not was_reset:   # the plain order of checks: gap, measurement, command, time
+            try:
+                dt = t - tp
+            except TypeError:
+                dt = math.nan
+            if not dt <= self._max_gap:
+                ekf._check_gap(t)                 # TimeGap / not a number (nan passes)
+        ya = y if type(y) is np.ndarray else None
+        ua = u if type(u) is np.ndarray else None
+        if (ya is None or ua is None or ya.shape != (ny,) or ua.shape != (nu,)
+                or ya.dtype != _F8 or ua.dtype != _F8
                 or not math.isfinite(sum(ya.tolist()) + sum(ua.tolist()))):
-            ya = ekf._check("measurement", y, m.ny)   # raises RejectedSample when wrong
-            ua = ekf._check("command", u, m.nu)
+            ya = ekf._check("measurement", y, ny)   # raises RejectedSample when wrong
+            ua = ekf._check("command", u, nu)
         if not math.isfinite(t):
-            raise RejectedSample(f"time stamp {t!r} is not finite")
-        was_reset = ekf.t is None
-        dt = 1.0
-        if not was_reset:
-            dt = t - ekf.t
-            if not dt > 0:
-                raise RejectedSample(f"time stamp {t:.6f} s is not after the previous one ({ekf.t:.6f} s)")
-            dt = float(dt)
-        if self.kind == "soft":
-            kind, Phi, Qd = 1, self._dummy, self._dummy
+            raise _ekf.RejectedSample(f"time stamp {t!r} is not finite")
+        if was_reset:
+            dt = 1.0
+            ns = 1
+            up = ua
         else:
-            kind = 0
-            Phi, Qd = self._linear_disc(dt) if not was_reset else (self._dummy, self._dummy)
-        up = ekf.u if not was_reset else ua
-        ekf.z, z, ekf.P, r, S, nis, sigma = step_kernel(
-            kind, ekf.z, ekf.P, up, dt, not was_reset, self._nsteps(dt), self.rk4, ya,
-            self.q, self.A, self.Bp, self.Bu, self.Ft, self.thidx, self.nx, self.Qc, self.s2,
-            self.van_loan, Phi, Qd, self.H, self.R)
-        nis = float(nis)
+            if not dt > 0:
+                raise _ekf.RejectedSample(
+                    f"time stamp {t:.6f} s is not after the previous one ({tp:.6f} s)")
+            dt = float(dt)
+            if dt != self._last_dt:
+                self._last_dt = dt
+                self._last_ns = self._nsteps(dt)
+                if self.kind == "linear":
+                    self._set_linear_disc(dt)
+            ns = self._last_ns
+            up = ekf.u
+        out = self.out
+        step_packed(self._kcode, ekf.z, ekf.P, up, ya, dt, not was_reset, ns, self.rk4,
+                    self.van_loan, self.nx, self.s2, self.thidx, self.C, self.W, out)
+        o = out.copy()
+        n = self._n
+        nis = float(o[-2])
         ekf.t = float(t)
         ekf.u = ua
         ekf.steps += 1
-        tripped = ekf._guard(nis)
+        tripped = ekf._guard(nis) if self._guard_on else False
         if tripped:
             z = ekf.z.copy()
             sigma = np.sqrt(np.maximum(np.diag(ekf.P), 0.0))
-        return StepResult(t=float(t), z=z, sigma=sigma, innovation=r, S=S, nis=nis,
-                          names=ekf.names, output_names=ekf.output_names, reset=was_reset,
-                          guard_tripped=tripped)
+        else:
+            z, sigma = o[:n], o[n:2 * n]
+        # ParameterEKF.step's overflow rule: NIS, z and P finite (after a guard reset)
+        if not (o[-1] == 1.0 or (tripped and math.isfinite(nis) and bool(np.all(np.isfinite(ekf.z)))
+                                 and bool(np.all(np.isfinite(ekf.P))))):
+            ekf.reset()
+            raise _ekf.FilterOverflow(_OVERFLOW_MSG)
+        return _ekf.StepResult(float(t), z, sigma, o[2 * n:2 * n + ny],
+                               o[2 * n + ny:2 * n + ny + ny * ny].reshape(ny, ny), nis,
+                               ekf.names, ekf.output_names, was_reset, tripped)
+
+    def run_arrays(self, t, Y, U):
+        """The whole stream (K,), (K, ny), (K, nu) from a freshly reset filter in one compiled
+        loop (:func:`run_stream`): (Z, SIG, NIS, INN) equal to stepping sample by sample, or
+        None when the checked per-step path must run instead (bounds, NIS guard, a
+        non-finite or wrongly shaped input, time not increasing, a gap above ``max_gap``, a
+        result that is not finite). The filter state afterwards is that of the last step."""
+        ekf = self.ekf
+        c = ekf.config
+        m = ekf.model
+        if self._bounded or c.guard_nis > 0 or ekf.t is not None:
+            return None
+        t = np.ascontiguousarray(t, float)
+        Y = np.ascontiguousarray(Y, float)
+        U = np.ascontiguousarray(U, float)
+        K = t.shape[0]
+        if (K == 0 or t.ndim != 1 or Y.shape != (K, m.ny) or U.shape != (K, m.nu)
+                or not (np.all(np.isfinite(t)) and np.all(np.isfinite(Y)) and np.all(np.isfinite(U)))):
+            return None
+        d = np.diff(t)
+        if d.size and (not np.all(d > 0) or (c.max_gap > 0 and d.max() > c.max_gap)):
+            return None
+        n = ekf.n
+        if self.kind == "linear" and d.size:
+            keys, didx = np.unique(np.round(d, 12), return_inverse=True)
+            PhiS = np.empty((len(keys), n, n))
+            QdS = np.empty((len(keys), n, n))
+            first = {}
+            for k, j in enumerate(didx):
+                first.setdefault(int(j), k)
+            for j, k in first.items():   # the first dt of each key, as the per-step cache does
+                PhiS[j], QdS[j] = self._linear_disc(float(d[k]))
+            didx = np.concatenate([[0], didx]).astype(np.int64)
+        else:
+            PhiS = QdS = np.zeros((1, n, n))
+            didx = np.zeros(K, np.int64)
+        z0, P0 = ekf.z.copy(), ekf.P.copy()
+        Z = np.empty((K, n))
+        SIG = np.empty((K, n))
+        NIS = np.empty(K)
+        INN = np.empty((K, m.ny))
+        done = run_stream(1 if self.kind == "soft" else 0, t, Y, U, ekf.z, ekf.P, float(ekf.T),
+                          float(c.substeps), self.rk4, self.van_loan, self.nx, self.s2,
+                          self.thidx, self.C, self.W, PhiS, QdS, didx, Z, SIG, NIS, INN)
+        if done < K:
+            ekf.z, ekf.P = z0, P0
+            return None
+        ekf.t = float(t[-1])
+        ekf.u = U[-1].copy()
+        ekf.steps += K
+        return Z, SIG, NIS, INN
 
     def update(self, y):
         """(r, S, NIS), or None when the plain update must run (bounds on θ)."""
@@ -559,6 +1329,10 @@ class FastPath:
         ekf = self.ekf
         ekf.z, ekf.P, r, S, nis = update_linear_h(ekf.z, ekf.P, np.asarray(y, float), self.H, self.R)
         return r, S, float(nis)
+
+
+_OVERFLOW_MSG = ("the sample overflows the filter (estimate or covariance not finite: absurd "
+                 "measurement or command): filter re-initialised")
 
 
 def supported_kind(ekf) -> str | None:
