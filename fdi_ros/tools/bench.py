@@ -222,6 +222,16 @@ def _ours_run(cfg, t, Y, U, kind="ekf"):
     return out
 
 
+def _ours_stream(cfg, t, Y, U):
+    """The whole stream in one compiled loop (``ParameterEKF.run_arrays``, what the offline
+    evaluation uses); the (K, n) estimates."""
+    from ..estimation.ekf import ParameterEKF
+    got = ParameterEKF(cfg).run_arrays(t, Y, U)
+    if got is None:
+        raise RuntimeError("the whole-stream loop refused the benchmark stream")
+    return got[0]
+
+
 def _timed(fn, *a):
     t0 = time.perf_counter()
     r = fn(*a)
@@ -246,7 +256,9 @@ def bench_estimator(name: str, quick: bool, repeat: int) -> dict:
         n_base = 60 if quick else (3000 if name == "ekf_l" else 1500)
         n_fast = 600 if quick else 60000
         t, Y, U = actuator_stream(n_fast)
-        variants = {"ours": dataclasses.replace(cfg, backend="numba"), "plain": cfg}
+        # the shipped presets say backend: auto, so the plain path is forced explicitly
+        variants = {"ours": dataclasses.replace(cfg, backend="numba"),
+                    "plain": dataclasses.replace(cfg, backend="numpy")}
     tb, Yb, Ub = t[:n_base], Y[:n_base], U[:n_base]
     base_fn = filterpy_ukf_run if kind == "ukf" else filterpy_ekf_run
     # warm-up (numba compile/cache load, imports) and the agreement check on the same stream
@@ -254,20 +266,34 @@ def bench_estimator(name: str, quick: bool, repeat: int) -> dict:
     z_base = base_fn(cfg, tb, Yb, Ub)
     scale = np.maximum(np.abs(z_base).max(axis=0), 1e-300)
     agree = float((np.abs(z_ours - z_base) / scale).max())
-    rates = {k: [] for k in list(variants) + ["filterpy"]}
+    stream = not rotor
+    if stream:   # warm-up and check: the stream loop gives the per-step path's estimates
+        z_st = _ours_stream(variants["ours"], tb, Yb, Ub)
+        agree_stream = float((np.abs(z_st - z_ours) / scale).max())
+    rates = {k: [] for k in list(variants) + ["filterpy"] + (["stream"] if stream else [])}
     ratios = []
+    ratios_st = []
     for _ in range(repeat):
         s_ours, _ = _timed(_ours_run, variants["ours"], t, Y, U, kind)
         rates["ours"].append(len(t) / s_ours)
+        if stream:
+            s_st, _ = _timed(_ours_stream, variants["ours"], t, Y, U)
+            rates["stream"].append(len(t) / s_st)
         s_base, _ = _timed(base_fn, cfg, tb, Yb, Ub)
         rates["filterpy"].append(len(tb) / s_base)
         if "plain" in variants:
             s_pl, _ = _timed(_ours_run, variants["plain"], tb, Yb, Ub, kind)
             rates["plain"].append(len(tb) / s_pl)
         ratios.append(rates["ours"][-1] / rates["filterpy"][-1])
+        if stream:
+            ratios_st.append(rates["stream"][-1] / rates["filterpy"][-1])
     res = {"name": name, "states": int(z_ours.shape[1]), "samples": len(t),
            "baseline_samples": len(tb), "repeat": repeat,
            "backend": variants["ours"].backend, "agreement_with_filterpy": agree}
+    if stream:
+        res["stream_over_filterpy"] = {"min": min(ratios_st), "median": statistics.median(ratios_st),
+                                       "max": max(ratios_st)}
+        res["stream_vs_per_step_max_difference"] = agree_stream
     for k, v in rates.items():
         res[f"{k}_samples_per_s"] = {"min": min(v), "median": statistics.median(v), "max": max(v)}
     res["ours_over_filterpy"] = {"min": min(ratios), "median": statistics.median(ratios), "max": max(ratios)}
@@ -286,8 +312,14 @@ def _fmt_rate(d):
 
 def print_estimator(r: dict) -> None:
     us = 1e6 / r["ours_samples_per_s"]["median"]
-    print(f"{r['name']:<10} {r['states']:>3} states  ours[{r['backend']}] {_fmt_rate(r['ours_samples_per_s'])} "
+    print(f"{r['name']:<10} {r['states']:>3} states  per-step[{r['backend']}] {_fmt_rate(r['ours_samples_per_s'])} "
           f"= {us:.1f} us/step")
+    if "stream_samples_per_s" in r:
+        us = 1e6 / r["stream_samples_per_s"]["median"]
+        print(f"{'':<14} stream loop {_fmt_rate(r['stream_samples_per_s'])} = {us:.1f} us/step; "
+              f"stream/filterpy median {r['stream_over_filterpy']['median']:.1f}x "
+              f"(min {r['stream_over_filterpy']['min']:.1f}x); same estimates as per-step "
+              f"(max difference {r['stream_vs_per_step_max_difference']:.1e})")
     if "plain_samples_per_s" in r:
         print(f"{'':<14} ours[numpy] {_fmt_rate(r['plain_samples_per_s'])}   ours/plain median "
               f"{r['ours_over_plain']['median']:.1f}x (min {r['ours_over_plain']['min']:.1f}x)")
@@ -359,6 +391,9 @@ def main(argv=None) -> int:
                      ("rotor_ekf_samples_per_s", "rotor_ekf"), ("rotor_ukf_samples_per_s", "rotor_ukf")):
         if src in res:
             out[key] = res[src]["ours_samples_per_s"]["median"]
+    for key, src in (("ekf_l_stream_samples_per_s", "ekf_l"), ("ekf_nl_stream_samples_per_s", "ekf_nl")):
+        if src in res and "stream_samples_per_s" in res[src]:
+            out[key] = res[src]["stream_samples_per_s"]["median"]
     if "ekf_nl" in res:
         out["filterpy_ekf_nl_samples_per_s"] = res["ekf_nl"]["filterpy_samples_per_s"]["median"]
         out["ekf_nl_over_filterpy"] = res["ekf_nl"]["ours_over_filterpy"]["median"]
