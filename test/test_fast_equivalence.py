@@ -181,3 +181,23 @@ def test_whole_stream_loop_refuses_what_it_cannot_do(bags):
     e = ParameterEKF(cfg)
     assert e.run_arrays(t, Y2, U) is None
     assert e.t is None and e.steps == 0
+
+
+def test_offline_runner_stream_equals_per_step(bags, monkeypatch):
+    """``evaluation.runner.run`` takes the whole-stream loop on clean data; its decisions and
+    arrays are exactly those of the per-sample loop (forced by refusing the stream)."""
+    from fdi_ros.bagio.actuator_bag import read_actuator_bag as rd
+    from fdi_ros.evaluation import runner
+    from fdi_ros.tools.common import load_rules
+    cfg = dataclasses.replace(load_estimator("ekf_nl"), backend="numba")
+    rules = load_rules("detector_ekf_nl")
+    data = rd(bag_path("set4"))
+    a = runner.run(data, cfg, rules)
+    monkeypatch.setattr(ParameterEKF, "run_arrays", lambda self, t, Y, U: None)
+    b = runner.run(data, cfg, rules)
+    for key in ("z", "sigma", "nis", "rejected"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    for key in ("stat", "threshold", "active", "level", "gated"):
+        for f in getattr(a, key):
+            np.testing.assert_array_equal(getattr(a, key)[f], getattr(b, key)[f])
+    assert any(a.active[f].any() for f in a.active)   # the comparison covers alarms

@@ -67,26 +67,42 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
     act = {r.fault: np.zeros(K, bool) for r in rules}
     lvl = {r.fault: np.zeros(K, int) for r in rules}
     gtd = {r.fault: np.zeros(K, bool) for r in rules}
-    u_last = None
-    for k in range(K):
-        u = U[k] if np.all(np.isfinite(U[k])) else u_last  # a missing command is held
-        if u is None:
-            rej[k] = True
-            continue
-        u_last = u
-        try:
-            res = ekf.step(float(t[k]), Y[k], u)
-        except RejectedSample:
-            rej[k] = True
-            continue
-        z[k], sg[k], nis[k] = res.z, res.sigma, res.nis
-        est = {nm: (float(res.z[i]), float(res.sigma[i])) for i, nm in enumerate(res.names)}
-        for s in det.step(float(t[k]), est, res.nis):
+
+    def record(k, statuses):
+        for s in statuses:
             stat[s.fault][k] = s.statistic
             thr[s.fault][k] = s.threshold
             act[s.fault][k] = s.active
             lvl[s.fault][k] = s.level
             gtd[s.fault][k] = s.gated
+
+    # the compiled whole-stream loop when the data allow it (clean, increasing, no guard or
+    # bounds; equal to stepping, tested); otherwise the checked per-sample loop
+    batch = ekf.run_arrays(t, Y, U)
+    if batch is not None:
+        z[:], sg[:], nis[:] = batch[0], batch[1], batch[2]
+        wanted = {r.param for r in rules}
+        cols = [(nm, i) for i, nm in enumerate(ekf.names) if nm in wanted]
+        for k in range(K):
+            zk, sk = z[k], sg[k]
+            record(k, det.step(float(t[k]), {nm: (float(zk[i]), float(sk[i])) for nm, i in cols},
+                               float(nis[k])))
+    else:
+        u_last = None
+        for k in range(K):
+            u = U[k] if np.all(np.isfinite(U[k])) else u_last  # a missing command is held
+            if u is None:
+                rej[k] = True
+                continue
+            u_last = u
+            try:
+                res = ekf.step(float(t[k]), Y[k], u)
+            except RejectedSample:
+                rej[k] = True
+                continue
+            z[k], sg[k], nis[k] = res.z, res.sigma, res.nis
+            est = {nm: (float(res.z[i]), float(res.sigma[i])) for i, nm in enumerate(res.names)}
+            record(k, det.step(float(t[k]), est, res.nis))
     return RunResult(t=t, names=ekf.names, z=z, sigma=sg, nis=nis, stat=stat, threshold=thr,
                      active=act, level=lvl, rejected=rej, params={r.fault: r.param for r in rules},
                      gated=gtd)
