@@ -41,11 +41,17 @@ def _substeps(model_kind: str) -> int:
     return {"linear": 10, "soft": 20, "complex": 200}[model_kind]
 
 
-def simulate(scenarios, params: ActuatorParams | None = None, substeps: int | None = None):
+def simulate(scenarios, params: ActuatorParams | None = None, substeps: int | None = None,
+             backend: str = "auto"):
     """Simulate one scenario or a list of scenarios sharing model kind, duration and T.
 
-    Returns a :class:`SimResult` (single scenario) or a list of them.
+    ``backend``: ``numpy`` (the batched NumPy loop), ``numba`` (the compiled per-seed loop of
+    :mod:`fdi_ros.sim.complex_jit` for the complex model; an error without numba) or
+    ``auto`` (numba for the complex model when installed). Both give the same data
+    (``test/test_sim_jit.py``). Returns a :class:`SimResult` (single scenario) or a list.
     """
+    if backend not in ("auto", "numpy", "numba"):
+        raise ValueError(f"simulation backend must be 'auto', 'numpy' or 'numba', not {backend!r}")
     single = isinstance(scenarios, Scenario)
     scs = [scenarios] if single else list(scenarios)
     kinds = {s.model for s in scs}
@@ -84,34 +90,48 @@ def simulate(scenarios, params: ActuatorParams | None = None, substeps: int | No
     s_ref_all = np.stack([s.s_ref(np.arange(K) * T) for s in scs])
     f_s_all = np.stack([s.f_s(np.arange(K) * T) for s in scs])
 
-    for k in range(K):
-        t = k * T
-        xf = _full_state(kind, x, q)
-        f_s = f_s_all[:, k]
-        s_m = q.alpha * xf[:, 4] + f_s + v_s[:, k]
-        n_m = xf[:, 2] + v_n[:, k]
-        s_ref = s_ref_all[:, k]
-        e_p = s_ref - s_m
-        esum += e_p
-        n_ref = np.clip(q.Kp * (e_p + (T / q.Tip) * esum), -q.nmax, q.nmax)
-        out["n_m"][:, k] = n_m
-        out["s_m"][:, k] = s_m
-        out["n_ref"][:, k] = n_ref
-        out["f_s"][:, k] = f_s
-        pk = P[:, k, 0]
-        out["f_a"][:, k] = pk[:, 0]
-        out["Q_l"][:, k] = pk[:, 2]
-        xs[:, k] = xf
-        u = (n_ref + v_d[:, k])[:, None]
-        if kind == "complex":
-            for j in range(nsub):
-                x = model.step(x, u, P[:, k, j], h)
-        else:
-            # faults/load are piecewise constant; integrate sub-step by sub-step so a step
-            # inside the sample is applied at the right sub-step
-            one = Integrator("rk4", 1)
-            for j in range(nsub):
-                x = one(model, x, u, P[:, k, j], h)
+    from . import complex_jit
+    if kind == "complex" and (backend == "numba" or (backend == "auto" and complex_jit.available())):
+        if not complex_jit.available():
+            raise ValueError("simulation backend 'numba' requested but numba is not installed")
+        c = complex_jit.param_array(q, model)
+        for b in range(B):
+            complex_jit.run_complex(c, T / q.Tip, h, nsub, s_ref_all[b], f_s_all[b], v_n[b],
+                                    v_s[b], v_d[b], np.ascontiguousarray(P[b, :, :, 0]),
+                                    np.ascontiguousarray(P[b, :, :, 2]), out["n_m"][b],
+                                    out["s_m"][b], out["n_ref"][b], xs[b])
+            out["f_s"][b] = f_s_all[b]
+            out["f_a"][b] = P[b, :, 0, 0]
+            out["Q_l"][b] = P[b, :, 0, 2]
+    else:
+        for k in range(K):
+            t = k * T
+            xf = _full_state(kind, x, q)
+            f_s = f_s_all[:, k]
+            s_m = q.alpha * xf[:, 4] + f_s + v_s[:, k]
+            n_m = xf[:, 2] + v_n[:, k]
+            s_ref = s_ref_all[:, k]
+            e_p = s_ref - s_m
+            esum += e_p
+            n_ref = np.clip(q.Kp * (e_p + (T / q.Tip) * esum), -q.nmax, q.nmax)
+            out["n_m"][:, k] = n_m
+            out["s_m"][:, k] = s_m
+            out["n_ref"][:, k] = n_ref
+            out["f_s"][:, k] = f_s
+            pk = P[:, k, 0]
+            out["f_a"][:, k] = pk[:, 0]
+            out["Q_l"][:, k] = pk[:, 2]
+            xs[:, k] = xf
+            u = (n_ref + v_d[:, k])[:, None]
+            if kind == "complex":
+                for j in range(nsub):
+                    x = model.step(x, u, P[:, k, j], h)
+            else:
+                # faults/load are piecewise constant; integrate sub-step by sub-step so a step
+                # inside the sample is applied at the right sub-step
+                one = Integrator("rk4", 1)
+                for j in range(nsub):
+                    x = one(model, x, u, P[:, k, j], h)
     results = []
     for b, s in enumerate(scs):
         results.append(SimResult(
