@@ -76,13 +76,18 @@ def monte_carlo(a, est, det) -> int:
     jobs = [([s.to_dict() for s in scs[i:i + chunk]], est, det, a.grace, a.backend)
             for i in range(0, len(scs), chunk)]
     results = []
-    with get_context("spawn").Pool(a.jobs or os.cpu_count()) as pool:
+    import time
+    t0 = time.perf_counter()
+    jobs_n = a.jobs or os.cpu_count()
+    with get_context("spawn").Pool(jobs_n) as pool:
         with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
             for r in pool.imap(_mc_worker, jobs):
                 results.extend(r)
                 bar.update(len(r))
+    wall = time.perf_counter() - t0
     summary = {"set": a.set, "runs": a.monte_carlo, "variants": bool(a.variants),
-               "seeds": [a.first_seed, a.first_seed + a.monte_carlo - 1], "faults": {}}
+               "seeds": [a.first_seed, a.first_seed + a.monte_carlo - 1], "faults": {},
+               "wall_s": round(wall, 2), "processes": jobs_n}
     for f in FAULT_KEYS:
         present = [r[f] for r in results if r[f]["present"]]
         delays = np.array([r["delay"] for r in present if r["detected"]], float)
@@ -104,6 +109,8 @@ def monte_carlo(a, est, det) -> int:
         print(f"{f:<17} detection {dr}; delay median {md}, p95 {p95}; false-alarm samples "
               f"{fa}/{ff} ({100 * fa / max(ff, 1):.3f} %) in {runs_fa} of {len(results)} runs; "
               f"wrong isolation {wi}")
+    print(f"wall time {wall:.1f} s for {len(scs)} runs (simulation + estimator + detector) "
+          f"on {jobs_n} processes")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(summary, fh, indent=2)
