@@ -1,7 +1,8 @@
 """Smoke test of ``fdi bench``: every estimator benchmark and the Monte-Carlo wall-time run
 once on a tiny size (``--quick``) and write the JSON keys the issue names. No timing is
-asserted (the figures are meaningless at this size); the ROS pipeline benchmarks have their
-own quick mode, run here only when rclpy imports."""
+asserted (the figures are meaningless at this size); the ROS pipeline benchmarks (lossless
+rate, latency, ten namespaced pairs, memory) run once in their quick mode when rclpy imports,
+and only their output's structure and the sample counts are checked."""
 from __future__ import annotations
 
 import json
@@ -25,3 +26,22 @@ def test_bench_quick_estimators_and_montecarlo(tmp_path):
     for k in ("ekf_l", "ekf_nl", "rotor_ekf"):
         assert d["results"][k]["agreement_with_filterpy"] < 1e-9
     assert d["results"]["montecarlo"]["returncode"] == 0
+
+
+def test_bench_quick_pipeline(tmp_path, ros_env):
+    pytest.importorskip("rclpy")
+    from fdi_ros.tools import bench
+    out = tmp_path / "p.json"
+    rc = bench.main(["--quick", "--only", "pipeline_rate", "pipeline_latency", "pipeline_multi",
+                     "pipeline_memory", "--json", str(out)])
+    assert rc == 0
+    r = json.loads(out.read_text())["results"]
+    assert r["pipeline_rate"]["rows"] and r["pipeline_latency"]["samples"] > 0
+    m = r["pipeline_multi"]
+    assert m["pairs"] == 10 and len(m["pairs_detail"]) == 10
+    for p in m["pairs_detail"]:   # every pair diagnosed samples and its CPU was read
+        assert p["diagnosed"] > 0 and p["estimator_cpu_percent"] > 0 and p["detector_cpu_percent"] > 0
+    mem = r["pipeline_memory"]
+    assert mem["samples_diagnosed"] > 0
+    for k in ("replay", "estimator", "detector"):
+        assert mem["nodes"][k]["rss_mb_start"] > 0 and mem["nodes"][k]["rss_mb_end"] > 0

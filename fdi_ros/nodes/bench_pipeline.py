@@ -8,8 +8,21 @@ at an in-process listener subscribed to ``actuator/joint_states`` (a proxy for i
 publication: the same DDS hop the estimator sees) to the arrival of the detector's
 ``/diagnostics`` for that stamp, median and p99. Uses the launch-free harness, a domain id of
 its own and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; the estimator runs the compiled
-backend (``backend:=numba``). ``pipeline_multi`` and ``pipeline_memory`` are not
-implemented yet and report so.
+backend (``backend:=numba``).
+
+``pipeline_multi``: ten actuators, i.e. ten estimator+detector pairs in namespaces
+``/act0`` … ``/act9`` (20 processes), each fed at 1× (100 Hz) by its own replay of a bag
+of continuous stamps (the shipped sets concatenated); per node the CPU it used during the
+replay (utime + stime from ``/proc/<pid>/stat`` over the wall time), the machine's total
+CPU (``/proc/stat``, other users included) and per pair whether it falls behind: samples
+diagnosed against published, and the lag of each ``/diagnostics`` arrival behind the
+measurement's schedule (arrival − first arrival − (stamp − first stamp)): a pair that
+cannot keep up shows a lag growing over the run. ``pipeline_memory``: one pair, the
+resident size (``VmRSS`` of ``/proc/<pid>/status``) of replay, estimator and detector at the
+start and through a looped replay at a high rate until one hour of bag time has been
+processed (a 60 s bag looped 60 times; each loop jumps back, which resets the filter as a
+looped bag does): RSS at start, at a quarter, at the end, growth. The listeners keep only
+(arrival, stamp, name) per message, not the messages.
 """
 from __future__ import annotations
 
@@ -99,9 +112,283 @@ class _Pipeline:
         self.listener.close()
 
 
+# ----------------------------------------------------------------------------- /proc readers
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process [s] from /proc/<pid>/stat."""
+    with open(f"/proc/{pid}/stat") as fh:
+        f = fh.read().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as fh:
+        for ln in fh:
+            if ln.startswith("VmRSS:"):
+                return int(ln.split()[1]) / 1024
+    return float("nan")
+
+
+def machine_cpu() -> tuple:
+    """(busy, total) jiffies of all cores from /proc/stat."""
+    with open("/proc/stat") as fh:
+        v = [int(x) for x in fh.readline().split()[1:]]
+    idle = v[3] + (v[4] if len(v) > 4 else 0)
+    return sum(v) - idle, sum(v)
+
+
+def loadavg() -> str:
+    with open("/proc/loadavg") as fh:
+        return " ".join(fh.read().split()[:3])
+
+
+def continuous_bag(path, seconds: float, sets=("set1", "set2", "set3", "set4")) -> int:
+    """The shipped sets concatenated end to end with continuous stamps (10 ms) to
+    ``seconds`` of bag time, as an MCAP bag at ``path``; returns the number of samples."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from ..bagio.actuator_bag import (JOINT_STATES, JS_TYPE, SPEED_COMMAND, _typestore,
+                                      joint_state, read_actuator_bag)
+    from ..paramfile import bag_path
+    ts = _typestore()
+    segs = [read_actuator_bag(bag_path(s)) for s in sets]
+    n_total = int(round(seconds / 0.01))
+    nan = float("nan")
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        cm = w.add_connection(JOINT_STATES, JS_TYPE, typestore=ts)
+        cc = w.add_connection(SPEED_COMMAND, JS_TYPE, typestore=ts)
+        k = 0
+        while k < n_total:
+            for d in segs:
+                for i in range(len(d.t)):
+                    if k >= n_total:
+                        break
+                    t_ns = k * 10_000_000
+                    m = joint_state(ts, t_ns, "actuator", ["motor", "servo"], [nan, d.s_m[i]], [d.n_m[i], nan])
+                    w.write(cm, t_ns, ts.serialize_cdr(m, JS_TYPE))
+                    c = joint_state(ts, t_ns, "actuator", ["motor"], [], [d.n_ref[i]])
+                    w.write(cc, t_ns, ts.serialize_cdr(c, JS_TYPE))
+                    k += 1
+    return n_total
+
+
+class _CompactListener:
+    """/diagnostics → [(arrival, stamp_ns, node prefix)] only; estimator statuses kept as
+    the latest values per prefix (for the readiness check)."""
+
+    def __init__(self, name="fdi_bench_compact"):
+        import threading
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from ._common import stamp_ns
+        from .harness import Listener, status_values
+        # the harness listener's own /diagnostics store is not used (it would keep every message)
+        self.base = Listener(name=name, diagnostics_topic="/fdi_bench_unused")
+        self.lock = threading.Lock()
+        self.diag = []
+        self.est = {}
+        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+        def on_diag(m):
+            now = time.monotonic()
+            st = m.status
+            if not st:
+                return
+            pre = st[0].name.split(":", 1)[0]
+            with self.lock:
+                if pre.endswith("estimator"):
+                    self.est[pre] = status_values(st[0])
+                else:
+                    self.diag.append((now, stamp_ns(m.header.stamp), pre))
+        self.sub = self.base.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos)
+
+    def wait_for(self, pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if pred():
+                    return True
+            time.sleep(0.05)
+        raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+
+    def publishers(self) -> int:
+        return self.sub.get_publisher_count()
+
+    def close(self):
+        self.base.close()
+
+
+def _node_params(tmp, qos_depth=None):
+    from ..paramfile import config_path, load_params
+    from .harness import write_params_file
+    est = dict(load_params(config_path("ekf_nl"), "estimator"), backend="numba", diagnostics_period=1.0)
+    det = load_params(config_path("detector_ekf_nl"), "detector")
+    if qos_depth:
+        est["qos_depth"] = det["qos_depth"] = int(qos_depth)
+    return write_params_file(Path(tmp) / "params.yaml", {"estimator": est, "detector": det})
+
+
+def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
+    """Ten namespaced estimator+detector pairs at 100 Hz each (see the module docstring)."""
+    from .harness import NodeProcess
+    _env()
+    seconds = 3.0 if quick else 30.0
+    bag = Path(tmp) / "cont"
+    n = continuous_bag(bag, seconds)
+    pfile = _node_params(tmp)
+    lis = _CompactListener()
+    nss = [f"act{i}" for i in range(pairs)]
+    procs = {}
+    try:
+        for ns in nss:
+            for node in ("estimator", "detector"):
+                procs[f"{ns}/{node}"] = NodeProcess(node, ["--params-file", str(pfile), "-r", f"__ns:=/{ns}"],
+                                                    log_dir=tmp, name=f"{ns}_{node}")
+
+        def ready():
+            for k, p in procs.items():
+                if p.poll() is not None:
+                    raise RuntimeError(f"{k} exited: {p.output()[-500:]}")
+            return all(int(lis.est.get(f"{ns}/estimator", {}).get("estimate_subscribers", "0")) >= 1
+                       for ns in nss) and lis.publishers() >= 2 * pairs
+        lis.wait_for(ready, 120, f"{pairs} estimator+detector pairs to start")
+        mark = len(lis.diag)
+        reps = [NodeProcess("replay", ["-p", f"bag:={bag}", "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
+                                       "-p", "progress_period:=0.0", "-r", f"__ns:=/{ns}"],
+                            log_dir=tmp, name=f"{ns}_replay") for ns in nss]
+        cpu0 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
+        m0, w0 = machine_cpu(), time.monotonic()
+        load0 = loadavg()
+        for r in reps:
+            r.wait(seconds * 3 + 60)
+        cpu1 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
+        m1, w1 = machine_cpu(), time.monotonic()
+        load1 = loadavg()
+        last = (n - 1) * 10_000_000
+
+        def all_last():
+            got = {pre for _, st, pre in lis.diag[mark:] if st == last}
+            return all(f"{ns}/detector" in got for ns in nss)
+        try:
+            lis.wait_for(all_last, 10.0, "the last sample of every pair")
+        except TimeoutError:
+            pass
+        with lis.lock:
+            rows = list(lis.diag[mark:])
+    finally:
+        for p in procs.values():
+            p.stop()
+        lis.close()
+    wall = w1 - w0
+    per_pair = []
+    published = {k * 10_000_000 for k in range(n)}   # (STALE statuses carry other stamps)
+    for ns in nss:
+        mine = sorted((st, arr) for arr, st, pre in rows if pre == f"{ns}/detector" and st in published)
+        stamps = {st for st, _ in mine}
+        if mine:
+            s0, a0 = min(mine)
+            lag = [(arr - a0) - (st - s0) / 1e9 for st, arr in mine]
+            q = len(lag) // 10 or 1
+            lag_first, lag_last = statistics.median(lag[:q]), statistics.median(lag[-q:])
+            lag_max = max(lag)
+        else:
+            lag_first = lag_last = lag_max = float("nan")
+        est_cpu = (cpu1[f"{ns}/estimator"] - cpu0[f"{ns}/estimator"]) / wall
+        det_cpu = (cpu1[f"{ns}/detector"] - cpu0[f"{ns}/detector"]) / wall
+        behind = len(stamps) < n or not (lag_last - lag_first < 0.1)
+        per_pair.append({"ns": ns, "published": n, "diagnosed": len(stamps),
+                         "estimator_cpu_percent": 100 * est_cpu, "detector_cpu_percent": 100 * det_cpu,
+                         "lag_ms_first_tenth": 1e3 * lag_first, "lag_ms_last_tenth": 1e3 * lag_last,
+                         "lag_ms_max": 1e3 * lag_max, "falls_behind": bool(behind)})
+    busy = (m1[0] - m0[0]) / max(m1[1] - m0[1], 1)
+    return {"name": "pipeline_multi", "pairs": pairs, "bag_seconds": seconds, "rate_hz": 100.0,
+            "wall_s": wall, "pairs_detail": per_pair,
+            "nodes_cpu_percent_total": sum(r["estimator_cpu_percent"] + r["detector_cpu_percent"] for r in per_pair),
+            "estimator_cpu_percent_median": statistics.median(r["estimator_cpu_percent"] for r in per_pair),
+            "detector_cpu_percent_median": statistics.median(r["detector_cpu_percent"] for r in per_pair),
+            "machine_busy_percent_of_all_cores": 100 * busy, "cores": os.cpu_count(),
+            "loadavg_start": load0, "loadavg_end": load1,
+            "any_falls_behind": any(r["falls_behind"] for r in per_pair)}
+
+
+def run_memory(tmp: str, quick: bool) -> dict:
+    """RSS of replay, estimator and detector over one hour of bag time (see the docstring)."""
+    from .harness import NodeProcess
+    _env()
+    seg = 10.0 if quick else 60.0
+    total = 30.0 if quick else 3600.0
+    rate = 20.0
+    loops = int(round(total / seg))
+    bag = Path(tmp) / "seg"
+    n = continuous_bag(bag, seg)
+    seg_ns = int(round(seg * 1e9)) + 1
+    pfile = _node_params(tmp, qos_depth=20000)
+    lis = _CompactListener()
+    procs = {k: NodeProcess(k, ["--params-file", str(pfile)], log_dir=tmp, name=k)
+             for k in ("estimator", "detector")}
+    samples = []
+    try:
+        def ready():
+            for k, p in procs.items():
+                if p.poll() is not None:
+                    raise RuntimeError(f"{k} exited: {p.output()[-500:]}")
+            return int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 1 and lis.publishers() >= 2
+        lis.wait_for(ready, 60, "estimator and detector to start")
+        mark = len(lis.diag)
+        rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "loop:=true",
+                                    "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0",
+                                    "-p", "qos_depth:=20000"], log_dir=tmp)
+        allp = dict(procs, replay=rp)
+        t0 = time.monotonic()
+        samples.append((0.0, {k: rss_mb(p.proc.pid) for k, p in allp.items()}, 0))
+        load0 = loadavg()
+        need = loops * n
+        deadline = t0 + total / rate * 4 + 120
+        done, seen = 0, mark
+        while time.monotonic() < deadline:
+            time.sleep(0.5 if quick else 2.0)
+            with lis.lock:   # bag stamps only (STALE statuses carry the wall clock)
+                new = lis.diag[seen:]
+            seen += len(new)
+            done += sum(1 for _, st, _ in new if st < seg_ns)
+            samples.append((time.monotonic() - t0, {k: rss_mb(p.proc.pid) for k, p in allp.items()}, done))
+            if done >= need:
+                break
+        wall = time.monotonic() - t0
+        rp.stop()
+        load1 = loadavg()
+    finally:
+        for p in procs.values():
+            p.stop()
+        lis.close()
+    done = samples[-1][2]
+    # start: before the first sample (replay: its first reading once it published); warm:
+    # the first reading after one loop (the first segment) was processed, i.e. after the
+    # lazy imports and the compiled kernels' load; quarter: after a quarter of the samples
+    first = next((x for x in samples if x[2] > 0), samples[-1])
+    warm = next((x for x in samples if x[2] >= n), samples[-1])
+    q = next((x for x in samples if x[2] >= need / 4), samples[-1])
+    nodes = {}
+    for k in ("replay", "estimator", "detector"):
+        start = (first if k == "replay" else samples[0])[1][k]
+        w, quarter, end = warm[1][k], q[1][k], samples[-1][1][k]
+        nodes[k] = {"rss_mb_start": start, "rss_mb_after_first_loop": w, "rss_mb_quarter": quarter,
+                    "rss_mb_end": end, "growth_mb": end - start, "growth_mb_after_first_loop": end - w,
+                    "growth_mb_after_quarter": end - quarter,
+                    "rss_mb_max": max(s[1][k] for s in samples)}
+    return {"name": "pipeline_memory", "bag_seconds_processed": done * 0.01,
+            "bag_seconds_target": total, "samples_diagnosed": done, "samples_target": need,
+            "rate_x": rate, "segment_s": seg, "loops": loops, "wall_s": wall, "nodes": nodes,
+            "rss_samples": len(samples), "loadavg_start": load0, "loadavg_end": load1,
+            "max_growth_mb": max(v["growth_mb"] for v in nodes.values()),
+            "max_growth_mb_after_first_loop": max(v["growth_mb_after_first_loop"] for v in nodes.values())}
+
+
 def run(name: str, quick: bool) -> dict:
     if name in ("pipeline_multi", "pipeline_memory"):
-        return {"name": name, "implemented": False}
+        with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
+            return run_multi(tmp, quick) if name == "pipeline_multi" else run_memory(tmp, quick)
     with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
         pl = _Pipeline(tmp)
         try:
@@ -131,6 +418,28 @@ def print_result(r: dict) -> None:
     n = r["name"]
     if r.get("implemented") is False:
         print(f"{n:<16} not implemented")
+    elif n == "pipeline_multi":
+        for p in r["pairs_detail"]:
+            print(f"{n:<16} /{p['ns']}: diagnosed {p['diagnosed']}/{p['published']}, CPU estimator "
+                  f"{p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % of a core, "
+                  f"lag first/last tenth {p['lag_ms_first_tenth']:.1f}/{p['lag_ms_last_tenth']:.1f} ms "
+                  f"(max {p['lag_ms_max']:.1f}){' FALLS BEHIND' if p['falls_behind'] else ''}")
+        print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s: nodes use "
+              f"{r['nodes_cpu_percent_total']:.0f} % of one core in total (median estimator "
+              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %); "
+              f"machine busy {r['machine_busy_percent_of_all_cores']:.0f} % of {r['cores']} cores (all users); "
+              f"load {r['loadavg_start']} -> {r['loadavg_end']}; "
+              f"{'some pair falls behind' if r['any_falls_behind'] else 'no pair falls behind'}")
+    elif n == "pipeline_memory":
+        print(f"{n:<16} {r['bag_seconds_processed']:.0f} of {r['bag_seconds_target']:.0f} s bag time "
+              f"({r['samples_diagnosed']}/{r['samples_target']} samples) at {r['rate_x']:g}x in "
+              f"{r['wall_s']:.0f} s; load {r['loadavg_start']} -> {r['loadavg_end']}")
+        for k, v in r["nodes"].items():
+            print(f"{n:<16} {k:<9} RSS start {v['rss_mb_start']:.1f} MB, after loop 1 "
+                  f"{v['rss_mb_after_first_loop']:.1f}, quarter {v['rss_mb_quarter']:.1f}, end "
+                  f"{v['rss_mb_end']:.1f} (max {v['rss_mb_max']:.1f}): growth {v['growth_mb']:+.1f} MB "
+                  f"from start, {v['growth_mb_after_first_loop']:+.1f} after loop 1, "
+                  f"{v['growth_mb_after_quarter']:+.1f} after the first quarter")
     elif n == "pipeline_rate":
         for row in r["rows"]:
             print(f"{n:<16} {row['measurements_per_s']:>7,.0f} measurements/s: diagnosed "
