@@ -274,6 +274,11 @@ def _cmul(p, u):
                      p[..., 1] * u[..., 0] + p[..., 0] * u[..., 1]], axis=-1)
 
 
+def _force(p, u):
+    """[F_y, F_z] of one θ (2,) and one u (2,) (the unbatched :func:`_cmul`)."""
+    return np.array([p[0] * u[0] - p[1] * u[1], p[1] * u[0] + p[0] * u[1]])
+
+
 def _cmat(v):
     """2×2 matrix of multiplication by (v_0 + i v_1)."""
     return np.array([[v[0], -v[1]], [v[1], v[0]]])
@@ -332,6 +337,8 @@ class BearingDiscretization:
         self.theta_known = model.theta_known
         nb = model.n_bearing_params
         self._nodes = [dict() for _ in range(nb)]
+        self._cells: dict = {}
+        self._memo = (None, None)
         self.Phi, self.Gamma = self._exact(np.zeros(nb))
         for j in range(nb):
             self._nodes[j][0] = (self.Phi, self.Gamma)
@@ -354,29 +361,45 @@ class BearingDiscretization:
             d = self._nodes[j][g] = self._exact(delta)
         return d
 
-    def matrices(self, p):
-        """``(Φ(δ), Γ(δ), [∂Φ/∂δ_j], [∂Γ/∂δ_j])`` of the interpolated map at p's δ."""
-        delta = np.asarray(p, float)[2:]
-        Phi, Gam = self.Phi, self.Gamma
-        dPhi, dGam = [], []
-        for j, dj in enumerate(delta):
-            g = int(math.floor(dj / self.grid))
+    def _cell(self, j: int, g: int):
+        """Cell [g, g+1]·grid of bearing j: offsets (E_j(g) − E(0)) and slopes, cached."""
+        c = self._cells.get((j, g))
+        if c is None:
             Pa, Ga = self._node(j, g)
             Pb, Gb = self._node(j, g + 1)
-            sP = (Pb - Pa) / self.grid
-            sG = (Gb - Ga) / self.grid
+            c = self._cells[(j, g)] = (Pa - self.Phi, Ga - self.Gamma,
+                                       (Pb - Pa) / self.grid, (Gb - Ga) / self.grid)
+        return c
+
+    def matrices(self, p):
+        """``(Φ(δ), Γ(δ), [∂Φ/∂δ_j], [∂Γ/∂δ_j])`` of the interpolated map at p's δ (the
+        last result is kept: ``step`` and ``jacobians`` at the same δ compute it once)."""
+        delta = np.asarray(p, float)[2:]
+        key = delta.tobytes()
+        if key == self._memo[0]:
+            return self._memo[1]
+        Phi, Gam = self.Phi, self.Gamma
+        dPhi, dGam = [], []
+        for j in range(delta.size):
+            dj = float(delta[j])
+            g = math.floor(dj / self.grid)
+            oP, oG, sP, sG = self._cell(j, g)
             dPhi.append(sP)
             dGam.append(sG)
             if dj != 0.0:
                 w = dj - g * self.grid
-                Phi = Phi + (Pa - self.Phi) + w * sP
-                Gam = Gam + (Ga - self.Gamma) + w * sG
-        return Phi, Gam, dPhi, dGam
+                Phi = Phi + oP + w * sP
+                Gam = Gam + oG + w * sG
+        out = (Phi, Gam, dPhi, dGam)
+        self._memo = (key, out)
+        return out
 
     def step(self, x, u, p):
         x = np.asarray(x, float)
         p = np.asarray(p, float)
         Phi, Gam, _, _ = self.matrices(p)
+        if x.ndim == 1:
+            return Phi @ x + Gam @ _force(self.theta_known + p[:2], np.asarray(u, float))
         F = _cmul(self.theta_known + p[..., :2], np.asarray(u, float))
         return x @ Phi.T + F @ Gam.T
 
@@ -386,9 +409,11 @@ class BearingDiscretization:
         u = np.asarray(u, float)
         Phi, Gam, dPhi, dGam = self.matrices(p)
         th = self.theta_known + p[:2]
-        F = _cmul(th, u)
-        cols = [dp @ x + dg @ F for dp, dg in zip(dPhi, dGam)]
-        Bp = np.column_stack([Gam @ _cmat(u), *cols])
+        F = _force(th, u)
+        Bp = np.empty((Phi.shape[0], 2 + len(dPhi)))
+        Bp[:, :2] = Gam @ _cmat(u)
+        for j, (dp, dg) in enumerate(zip(dPhi, dGam)):
+            Bp[:, 2 + j] = dp @ x + dg @ F
         return Phi, Bp, Gam @ _cmat(th)
 
 

@@ -1,0 +1,103 @@
+"""Rotor node pipeline throughput: replay → estimator (``rotor``) → detector (``rotor_detector``)
+as separate processes, a rotor bag (1 s, 2001 samples at 2 kHz) replayed at ``--rate`` × real
+time; reports per run the samples the estimator processed and counted missing, the estimates
+and detector statuses received by an in-process listener, and the end-to-end rate (stamps
+diagnosed by the detector per second of wall time from the first to the last diagnosis).
+
+    .venv/bin/python bench/rotor_pipeline.py [--bag rotor_bearing_drop] [--rate 1.0] [--runs 2]
+        [--est-arg publish_every:=4 ...] [--det-arg ...]
+
+A benchmark, not a test (the numbers depend on the machine's load; the script prints the
+1-minute load average with each run). Own ROS domain, LOCALHOST discovery.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--bag", default="rotor_bearing_drop")
+    ap.add_argument("--rate", type=float, nargs="+", default=[1.0])
+    ap.add_argument("--runs", type=int, default=1)
+    ap.add_argument("--est-arg", action="append", default=[], help="extra -p for the estimator")
+    ap.add_argument("--det-arg", action="append", default=[], help="extra -p for the detector")
+    ap.add_argument("--domain", type=int, default=180 + os.getpid() % 40)
+    a = ap.parse_args(argv)
+    os.environ["ROS_DOMAIN_ID"] = str(a.domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from fdi_ros.bagio.rotor_bag import read_rotor_bag
+    from fdi_ros.nodes.harness import Listener, NodeProcess, status_values
+    from fdi_ros.paramfile import bag_path
+
+    bag = bag_path(a.bag)
+    n_bag = len(read_rotor_bag(bag).t)
+    tmp = Path(tempfile.mkdtemp(prefix="rotor_bench_"))
+    est_args = ["-p", "preset:=rotor", "-p", "diagnostics_period:=0.5"]
+    for x in a.est_arg:
+        est_args += ["-p", x]
+    det_args = ["-p", "preset:=rotor_detector"]
+    for x in a.det_arg:
+        det_args += ["-p", x]
+    lis = Listener()   # /diagnostics only: the estimates go to the detector alone
+    est = NodeProcess("estimator", est_args, log_dir=tmp, name="est")
+    det = NodeProcess("detector", det_args, log_dir=tmp, name="det")
+    try:
+        def ready():
+            for p in (est, det):
+                if p.poll() is not None:
+                    raise SystemExit(f"node exited:\n{p.output()}")
+            return lis.diag_sub.get_publisher_count() >= 2 and any(
+                int(status_values(s).get("estimate_subscribers", "0")) >= 1
+                for _, _, s in lis.statuses("estimator: filter"))
+        lis.wait_for(ready, 60, "nodes up")
+        topics = "[rotor/displacements, rotor/shaft]"
+        for rate in a.rate:
+            for run in range(a.runs):
+                st0 = lis.statuses("estimator: filter")
+                v0 = status_values(st0[-1][2]) if st0 else {}
+                mark = len(lis.diagnostics)
+                rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p",
+                                            f"topics:={topics}", "-p", "wait_for_subscribers:=1",
+                                            "-p", f"wait_topics:={topics}", "-p", "progress_period:=0.0"],
+                                 log_dir=tmp, name=f"replay_{rate}_{run}")
+                rc = rp.wait(120)
+                # wait until the detector has gone quiet (all queued estimates handled)
+                last, t_quiet = -1, time.monotonic()
+                while time.monotonic() - t_quiet < 3.0:
+                    n = sum(1 for _, _, s in lis.statuses("detector: ", since=mark) if s.level != b"\x03")
+                    if n != last:
+                        last, t_quiet = n, time.monotonic()
+                    time.sleep(0.2)
+                stamps, arr = {}, []
+                for t_arr, st, s in lis.statuses("detector: ", since=mark):
+                    if s.level != b"\x03":
+                        stamps.setdefault(st, t_arr)
+                n_diag = len(stamps)
+                times = sorted(stamps.values())
+                span = times[-1] - times[0] if len(times) > 1 else float("nan")
+                time.sleep(0.6)   # one more estimator status
+                v1 = status_values(lis.statuses("estimator: filter")[-1][2])
+                d = {k: int(v1[k]) - int(v0.get(k, 0)) for k in ("processed", "missing_samples", "gaps")}
+                print(f"rate {rate}x run {run}: bag {n_bag} samples ({n_bag / (1.0 / rate):.0f}/s "
+                      f"offered); estimator processed {d['processed']}, missing {d['missing_samples']} "
+                      f"in {d['gaps']} gaps, compute_ms_mean {float(v1['compute_ms_mean']):.3f}; "
+                      f"stamps diagnosed {n_diag} in {span:.2f} s "
+                      f"-> {n_diag / span:.0f} samples/s end to end; load {os.getloadavg()[0]:.2f}",
+                      flush=True)
+    finally:
+        for p in (est, det):
+            p.stop()
+        lis.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
