@@ -3,8 +3,8 @@
 # fault-free bags: ['rotor_measured']
 # noise: noise-free and 1e-07 m, seeds [1000, 1001, 1002, 1003, 1004]
 # margin: 1.0
-# max alarmable statistic: {'unbalance': 1.628, 'bearing': 1.92}
-# where: {'unbalance': 'rotor_measured + 1e-07 m noise, seed 1004', 'bearing': 'rotor_measured + 1e-07 m noise, seed 1003'}
+# max alarmable statistic: {'unbalance': 1.228, 'bearing': 1.907}
+# where: {'unbalance': 'rotor_measured + 1e-07 m noise, seed 1002', 'bearing': 'rotor_measured + 1e-07 m noise, seed 1003'}
 # floors: vector rule C >= 5 (the seed's C); nis rule none
 /**/detector:
   ros__parameters:

@@ -107,7 +107,7 @@ def test_shipped_rotor_detector_on_the_bags(rotor_runs):
     assert tu is not None and 0.5 <= tu < 0.55
     assert u.active["unbalance"][u.t >= tu].all() and not u.active["unbalance"][u.t < 0.5].any()
     assert not u.active["bearing"].any()
-    # bearing drop at 0.5 s: bearing ERROR within 0.25 s (0.610 s measured), held; the
+    # bearing drop at 0.5 s: bearing ERROR within 0.25 s (0.614 s measured), held; the
     # unbalance stays OK
     tb = _first(b, "bearing")
     assert tb is not None and 0.5 <= tb < 0.75
@@ -117,7 +117,7 @@ def test_shipped_rotor_detector_on_the_bags(rotor_runs):
 
 def test_calibration_reproduces_the_shipped_thresholds(rotor_runs):
     """The shipped C: the fault-free bag noise-free and with 100 nm noise, seeds 1000-1004
-    (the maxima came from seeds 1004 / 1003, as the YAML header says); re-run here on the
+    (the YAML header names the seeds that set the maxima); re-run here on the
     noise-free bag and the seed that set the bearing maximum."""
     import re
 
@@ -141,7 +141,7 @@ def test_calibration_reproduces_the_shipped_thresholds(rotor_runs):
 def test_bearing_and_unbalance_detection_with_probe_noise(rotor_runs, noise):
     """10 nm and 100 nm probe noise (test seed 0; calibration used 1000-1004): no alarm on
     the healthy bag, the unbalance change is an unbalance ERROR (never a bearing one), the
-    bearing drop a bearing ERROR (measured 0.6275 s at 10 nm, 0.7290 s at 100 nm) with the
+    bearing drop a bearing ERROR (measured 0.632 s at 10 nm, 0.732 s at 100 nm) with the
     unbalance OK."""
     from fdi_ros.bagio.rotor_bag import read_rotor_bag
     from fdi_ros.evaluation.rotor_detect import run_rotor, with_noise

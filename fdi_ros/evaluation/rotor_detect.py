@@ -71,8 +71,16 @@ class RotorRun:
     theta: np.ndarray           # (K, nθ)
 
 
-def run_rotor(data, ekf_cfg, detector, ekf=None) -> RotorRun:
-    """``detector``: detector parameters (a dict) or a built detector (reset here)."""
+#: the estimator node publishes every k-th rotor estimate (``publish_every``, the rotor
+#: adapter's default): the detector decides at 500 Hz on the 2 kHz bags
+PUBLISH_EVERY = 4
+
+
+def run_rotor(data, ekf_cfg, detector, ekf=None, publish_every: int = PUBLISH_EVERY) -> RotorRun:
+    """``detector``: detector parameters (a dict) or a built detector (reset here). The filter
+    steps through every sample; the detector sees the first and then every
+    ``publish_every``-th estimate, as from the estimator node; the run's arrays hold those
+    (published) samples only."""
     from ..detection.joint import detector_from_dict
     from ..estimation.ekf import ParameterEKF
 
@@ -80,7 +88,8 @@ def run_rotor(data, ekf_cfg, detector, ekf=None) -> RotorRun:
     ekf.reset()
     det = detector_from_dict(detector) if isinstance(detector, dict) else detector
     det.reset()
-    K = len(data.t)
+    pub = np.arange(len(data.t)) % int(publish_every) == 0
+    K = int(pub.sum())
     faults = [r.fault for r in det.rules]
     stat = {f: np.full(K, np.nan) for f in faults}
     level = {f: np.zeros(K, int) for f in faults}
@@ -90,20 +99,25 @@ def run_rotor(data, ekf_cfg, detector, ekf=None) -> RotorRun:
     sig = {f: np.full(K, np.nan) for f in faults}
     nis = np.full(K, np.nan)
     theta = np.full((K, ekf.nt), np.nan)
-    for k in range(K):
-        r = ekf.step(float(data.t[k]), data.y[k], data.u[k])
+    tp = np.asarray(data.t, float)[pub]
+    k = -1
+    for i in range(len(data.t)):
+        r = ekf.step(float(data.t[i]), data.y[i], data.u[i])
+        if not pub[i]:
+            continue
+        k += 1
         nis[k] = r.nis
         theta[k] = r.z[ekf.nx:]
         e = {nm: (float(r.z[i]), float(r.sigma[i])) for i, nm in enumerate(r.names) if i >= ekf.nx}
-        for s in det.step(float(data.t[k]), e, r.nis):
+        for s in det.step(float(tp[k]), e, r.nis):
             stat[s.fault][k] = s.statistic
             level[s.fault][k] = s.level
             active[s.fault][k] = s.active
             gated[s.fault][k] = s.gated
             est[s.fault][k] = s.estimate
             sig[s.fault][k] = s.sigma
-    stamps = data.t0_ns + np.round(np.asarray(data.t) * 1e9).astype(np.int64)
-    return RotorRun(np.asarray(data.t, float), stamps, stat, level, active, gated, est, sig, nis, theta)
+    stamps = data.t0_ns + np.round(tp * 1e9).astype(np.int64)
+    return RotorRun(tp, stamps, stat, level, active, gated, est, sig, nis, theta)
 
 
 def alarmable_max(t, stat, gated, warmup: float, on_count: int) -> float:
@@ -182,5 +196,5 @@ def summary(rr: RotorRun, event_time: float = 0.5) -> dict:
     return out
 
 
-__all__ = ["ROTOR_TEMPLATE", "RotorRun", "run_rotor", "calibrate_rotor", "rotor_detector_yaml",
+__all__ = ["ROTOR_TEMPLATE", "PUBLISH_EVERY", "RotorRun", "run_rotor", "calibrate_rotor", "rotor_detector_yaml",
            "alarmable_max", "summary", "first_alarm"]

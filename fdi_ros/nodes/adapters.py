@@ -66,7 +66,8 @@ class RotorAdapter:
     defaults = {"measurement_topic": "rotor/displacements",
                 "command_topic": "rotor/shaft",
                 "hardware_id": "rotor",
-                "publish_states": False}
+                "publish_states": False,
+                "publish_every": 4}          # = evaluation.rotor_detect.PUBLISH_EVERY
 
     def __init__(self, ekf):
         self.names = tuple(ekf.model.output_names)

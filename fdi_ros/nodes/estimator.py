@@ -49,6 +49,9 @@ NODE_PARAMS = {
     # publish the states' means/σ in fdi/estimate (θ, innovations and NIS always); the
     # rotor adapter defaults to false: 44 states cost ~1 ms per message to encode
     "publish_states": True,
+    # publish every k-th estimate (1: all). The filter still processes every sample; the
+    # rotor adapter defaults to 4 (2 kHz bags: 500 estimates/s for the detector)
+    "publish_every": 1,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -134,7 +137,7 @@ def _node_class():
             if not isinstance(p["publish_states"], bool):
                 raise StartupError(f"parameter 'publish_states': expected true or false, "
                                    f"got {p['publish_states']!r}")
-            for k in ("qos_depth", "stats_window"):
+            for k in ("qos_depth", "stats_window", "publish_every"):
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise StartupError(f"parameter '{k}': expected an integer >= 1, got {v!r}")
@@ -167,6 +170,7 @@ def _node_class():
             self.nis = deque(maxlen=w)
             self.compute_max = 0.0
             self._warned = {}
+            self._n_pub = 0              # estimates since the last filter (re)start
 
         def _warn(self, key, text, period=2.0):
             now = time.monotonic()
@@ -388,6 +392,11 @@ def _node_class():
                                      f"over {self.config.guard_window} samples > "
                                      f"{self.config.guard_nis:g}): filter re-initialised")
                 self._warn("guard", self.last_problem)
+            if r.reset:
+                self._n_pub = 0
+            self._n_pub += 1
+            if (self._n_pub - 1) % self.p["publish_every"]:
+                return                           # publish_every: the first, then every k-th
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
