@@ -29,6 +29,7 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=1)
     ap.add_argument("--est-arg", action="append", default=[], help="extra -p for the estimator")
     ap.add_argument("--det-arg", action="append", default=[], help="extra -p for the detector")
+    ap.add_argument("--replay-arg", action="append", default=[], help="extra -p for the replay")
     ap.add_argument("--domain", type=int, default=180 + os.getpid() % 40)
     a = ap.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = str(a.domain)
@@ -66,9 +67,11 @@ def main(argv=None) -> int:
                 mark = len(lis.diagnostics)
                 rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p",
                                             f"topics:={topics}", "-p", "wait_for_subscribers:=1",
-                                            "-p", f"wait_topics:={topics}", "-p", "progress_period:=0.0"],
+                                            "-p", f"wait_topics:={topics}", "-p", "progress_period:=0.0",
+                                            *[x for r in a.replay_arg for x in ("-p", r)]],
                                  log_dir=tmp, name=f"replay_{rate}_{run}")
                 rc = rp.wait(120)
+                t_exit = time.monotonic()
                 # wait until the detector has gone quiet (all queued estimates handled)
                 last, t_quiet = -1, time.monotonic()
                 while time.monotonic() - t_quiet < 3.0:
@@ -89,8 +92,10 @@ def main(argv=None) -> int:
                 print(f"rate {rate}x run {run}: bag {n_bag} samples ({n_bag / (1.0 / rate):.0f}/s "
                       f"offered); estimator processed {d['processed']}, missing {d['missing_samples']} "
                       f"in {d['gaps']} gaps, compute_ms_mean {float(v1['compute_ms_mean']):.3f}; "
-                      f"stamps diagnosed {n_diag} in {span:.2f} s "
-                      f"-> {n_diag / span:.0f} samples/s end to end; load {os.getloadavg()[0]:.2f}",
+                      f"{n_diag} stamps diagnosed in {span:.2f} s, the last {times[-1] - t_exit:+.3f} s "
+                      f"after the replay exited -> "
+                      f"{d['processed'] / span:.0f} samples/s end to end (processed / diagnosis span); "
+                      f"load {os.getloadavg()[0]:.2f}",
                       flush=True)
     finally:
         for p in (est, det):

@@ -17,7 +17,8 @@ system the preset models; the adapter is chosen by the preset's model kind
   offline reader uses, so the node reproduces ``read_rotor_bag`` bit for bit), the angle
   advanced by Ω·(t_meas − t_shaft) when the paired shaft message is older than the
   measurement (a lost or late key-phasor message);
-  ``hardware_id`` ``rotor``.
+  ``hardware_id`` ``rotor``. The rotor's messages are parsed from raw CDR
+(:func:`parse_joint_state`, ``RotorAdapter.parse``) when the node subscribes raw.
 
 ``command()`` returns the value stored in the node's command timeline; ``valid()`` says
 whether it is usable (a malformed one is replaced by the last valid one, as offline) and
@@ -27,6 +28,7 @@ when the node's parameters do not set them. ROS-free (duck-typed on the message 
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -61,17 +63,104 @@ class ActuatorAdapter:
         return [u]   # the speed command is held until the next one (ZOH), as offline
 
 
+class _Stamp:
+    __slots__ = ("sec", "nanosec")
+
+    def __init__(self, sec, nanosec):
+        self.sec, self.nanosec = sec, nanosec
+
+
+class _Header:
+    __slots__ = ("stamp", "frame_id")
+
+    def __init__(self, stamp, frame_id):
+        self.stamp, self.frame_id = stamp, frame_id
+
+
+class RawJointState:
+    """The fields of a ``sensor_msgs/JointState`` parsed from its CDR bytes (duck-typed for the
+    adapters and the estimator node: ``header.stamp.sec/nanosec``, ``name``, ``position``,
+    ``velocity``, ``effort``). ``header.stamp`` is converted to a ROS ``Time`` only when a
+    message is built from it (``ros_stamp``)."""
+
+    __slots__ = ("header", "name", "position", "velocity", "effort")
+
+    def __init__(self, header, name, position, velocity, effort):
+        self.header, self.name = header, name
+        self.position, self.velocity, self.effort = position, velocity, effort
+
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+def parse_joint_state(buf) -> RawJointState | None:
+    """Parse a little-endian CDR ``sensor_msgs/JointState`` (rosbag2/rclpy serialisation:
+    4-byte encapsulation header, then alignment relative to the payload); ``None`` if the
+    bytes do not parse (the caller falls back to rclpy's deserialiser)."""
+    b = memoryview(buf)
+    try:
+        if len(b) < 16 or b[1] != 1:              # CDR_LE / PL_CDR_LE only
+            return None
+        o = 4
+        sec, nsec = _STAMP.unpack_from(b, o)
+        o += 8
+        n, = _U32.unpack_from(b, o)
+        o += 4
+        frame = bytes(b[o:o + n - 1]).decode() if n else ""
+        o += n
+        o += (-(o - 4)) % 4
+        count, = _U32.unpack_from(b, o)
+        o += 4
+        names = []
+        for _ in range(count):
+            o += (-(o - 4)) % 4
+            n, = _U32.unpack_from(b, o)
+            o += 4
+            names.append(bytes(b[o:o + n - 1]).decode())
+            o += n
+        arrays = []
+        for _ in range(3):
+            o += (-(o - 4)) % 4
+            count, = _U32.unpack_from(b, o)
+            o += 4
+            if count:
+                o += (-(o - 4)) % 8
+                arrays.append(struct.unpack_from(f"<{count}d", b, o))
+                o += 8 * count
+            else:
+                arrays.append(())
+        if o > len(b):
+            return None
+    except (struct.error, UnicodeDecodeError, ValueError):
+        return None
+    return RawJointState(_Header(_Stamp(sec, nsec), frame), names, *arrays)
+
+
+def ros_stamp(stamp):
+    """A ``builtin_interfaces/Time`` for a parsed or a real stamp."""
+    if type(stamp) is _Stamp:
+        from builtin_interfaces.msg import Time
+        return Time(sec=stamp.sec, nanosec=stamp.nanosec)
+    return stamp
+
+
 class RotorAdapter:
     kind = "rotor"
     defaults = {"measurement_topic": "rotor/displacements",
                 "command_topic": "rotor/shaft",
                 "hardware_id": "rotor",
                 "publish_states": False,
-                "publish_every": 4}          # = evaluation.rotor_detect.PUBLISH_EVERY
+                "publish_every": 4,          # = evaluation.rotor_detect.PUBLISH_EVERY
+                "take_all": True}
 
     def __init__(self, ekf):
         self.names = tuple(ekf.model.output_names)
         self._index = {}          # msg.name tuple -> indices of the measured DOFs (or None)
+
+    #: the node subscribes raw CDR and parses it here (2 kHz: rclpy's deserialiser costs
+    #: ~0.1 ms per JointState); None from the parser -> rclpy's deserialiser
+    parse = staticmethod(parse_joint_state)
 
     def measurement(self, msg):
         names = tuple(msg.name)

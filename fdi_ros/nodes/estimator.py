@@ -52,6 +52,9 @@ NODE_PARAMS = {
     # publish every k-th estimate (1: all). The filter still processes every sample; the
     # rotor adapter defaults to 4 (2 kHz bags: 500 estimates/s for the detector)
     "publish_every": 1,
+    # per executor wake, take every message already queued on both subscriptions (one wake
+    # per batch instead of one per message); the rotor adapter defaults to true
+    "take_all": False,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -90,6 +93,8 @@ def _node_class():
     from rclpy.node import Node
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+    from .adapters import ros_stamp
+
     class Estimator(Node):
         def __init__(self, argv=None):
             super().__init__("estimator", automatically_declare_parameters_from_overrides=True)
@@ -117,8 +122,24 @@ def _node_class():
             from std_srvs.srv import Trigger
             self.pub = self.create_publisher(DiagnosticArray, p["estimate_topic"], qos)
             self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], 10)
-            self.create_subscription(JointState, p["measurement_topic"], self.on_measurement, qos)
-            self.cmd_sub = self.create_subscription(JointState, p["command_topic"], self.on_command, qos)
+            # an adapter with a CDR parser (the rotor's) gets raw bytes: rclpy's deserialiser
+            # is a large part of the per-message cost at 2 kHz
+            parse = getattr(self.adapter, "parse", None)
+            if parse is not None:
+                from rclpy.serialization import deserialize_message
+
+                def conv(b):
+                    m = parse(b)
+                    return m if m is not None else deserialize_message(b, JointState)
+                self._conv = conv
+            else:
+                self._conv = lambda m: m
+            self._taking = False
+            raw = parse is not None
+            self.meas_sub = self.create_subscription(
+                JointState, p["measurement_topic"], lambda m: self._on_msg(self.on_measurement, m), qos, raw=raw)
+            self.cmd_sub = self.create_subscription(
+                JointState, p["command_topic"], lambda m: self._on_msg(self.on_command, m), qos, raw=raw)
             self.create_service(Trigger, "~/reset", self.on_reset)
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
@@ -141,6 +162,8 @@ def _node_class():
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise StartupError(f"parameter '{k}': expected an integer >= 1, got {v!r}")
+            if not isinstance(p["take_all"], bool):
+                raise StartupError(f"parameter 'take_all': expected true or false, got {p['take_all']!r}")
             for k in ("pairing_timeout", "time_jump_threshold", "diagnostics_period"):
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
@@ -181,6 +204,32 @@ def _node_class():
                 self.get_logger().warning(text)
 
         # ------------------------------------------------------------ callbacks
+        def _on_msg(self, cb, m):
+            cb(self._conv(m))
+            if self.p["take_all"] and not self._taking:
+                self._take_all()
+
+        def _take_all(self):
+            """take_all: consume the messages already queued on both subscriptions in this
+            wake (commands first, alternating), at most 2·qos_depth rounds."""
+            self._taking = True
+            try:
+                for _ in range(2 * self.p["qos_depth"]):
+                    got = False
+                    for sub, cb in ((self.cmd_sub, self.on_command), (self.meas_sub, self.on_measurement)):
+                        try:
+                            with sub.handle:
+                                info = sub.handle.take_message(sub.msg_type, sub.raw)
+                        except Exception:  # rclpy internals changed: one message per wake
+                            return
+                        if info is not None:
+                            got = True
+                            cb(self._conv(info[0]))
+                    if not got:
+                        return
+            finally:
+                self._taking = False
+
         def on_measurement(self, msg):
             t_ns = stamp_ns(msg.header.stamp)
             c = self.counts
@@ -307,7 +356,7 @@ def _node_class():
                     return
                 if info is None:
                     return
-                self.on_command(info[0])
+                self.on_command(self._conv(info[0]))
 
         def on_reset(self, request, response):
             self.counts["service_resets"] += 1
@@ -400,7 +449,8 @@ def _node_class():
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
-            self.pub.publish(encode_estimate(stamp, r, self.p["hardware_id"], epoch_ns=self.epoch_ns))
+            self.pub.publish(encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
+                                             epoch_ns=self.epoch_ns))
 
         # ------------------------------------------------------------ diagnostics
         def publish_status(self):
