@@ -1137,6 +1137,16 @@ class FastPath:
         global _ekf
         from . import ekf as _ekf_mod
         _ekf = _ekf_mod
+        self._warm()
+
+    def _warm(self) -> None:
+        """Load the compiled per-step kernel now (numba's cache load takes ~0.5 s on first
+        use in a process) with one step on scratch data, so that the first real sample is not
+        delayed by it (a node would otherwise queue ~50 samples at 100 Hz behind it)."""
+        n, nu, ny = self._n, self._nu, self._ny
+        step_packed(self._kcode, np.zeros(n), np.eye(n), np.zeros(nu), np.zeros(ny),
+                    float(self.ekf.T), True, 1, self.rk4, self.van_loan, self.nx, self.s2,
+                    self.thidx, self.C, self.W, self.out)
 
     def _set_linear_disc(self, dt: float) -> None:
         key = round(float(dt), 12)
