@@ -20,8 +20,10 @@ measurement's schedule (arrival − first arrival − (stamp − first stamp)): 
 cannot keep up shows a lag growing over the run. ``pipeline_memory``: one pair, the
 resident size (``VmRSS`` of ``/proc/<pid>/status``) of replay, estimator and detector at the
 start and through a looped replay at a high rate until one hour of bag time has been
-processed (a 60 s bag looped 60 times; each loop jumps back, which resets the filter as a
-looped bag does): RSS at start, at a quarter, at the end, growth. The listeners keep only
+processed (a 60 s bag looped 60 times at 10x, ``FDI_BENCH_MEMORY_RATE``; each loop jumps
+back, which resets the filter as a looped bag does; samples dropped by an overloaded machine
+are made up by more loops, up to a wall-time limit): RSS at start (before the first sample),
+after the first loop, at a quarter, at the end, growth. The listeners keep only
 (arrival, stamp, name) per message, not the messages.
 """
 from __future__ import annotations
@@ -60,6 +62,9 @@ class _Pipeline:
         def on_meas(m):
             self.arrivals.setdefault(stamp_ns(m.header.stamp), time.monotonic())
         self.meas_sub = self.listener.node.create_subscription(JointState, "actuator/joint_states", on_meas, qos)
+        # also on the command topic, so that the replay can wait for listener + estimator on both
+        self.cmd_sub = self.listener.node.create_subscription(JointState, "actuator/speed_command",
+                                                              lambda m: None, qos)
         self.procs = [NodeProcess("estimator", ["--params-file", str(self.pfile)], log_dir=tmp),
                       NodeProcess("detector", ["--params-file", str(self.pfile)], log_dir=tmp)]
         from .harness import status_values
@@ -73,19 +78,19 @@ class _Pipeline:
                        for _, _, s in self.listener.statuses("estimator: filter"))
         self.listener.wait_for(ready, 60, "estimator and detector to start")
 
-    def replay(self, rate: float, bag: str = "set4", timeout: float = 60.0):
+    def replay(self, rate: float, bag: str = "set4", timeout: float = 60.0, wait_n: int = 1):
         """Replay the bag once at ``rate``; returns (published stamps, {stamp: diag arrival})."""
         from ..bagio.actuator_bag import read_actuator_bag
         from ..paramfile import bag_path
         from .harness import NodeProcess
 
-        path = bag_path(bag)
+        path = Path(bag) if Path(str(bag)).exists() else bag_path(bag)
         data = read_actuator_bag(path)
         stamps = [int(s) for s in data.t0_ns + (data.t * 1e9).round().astype("int64")]
         mark = len(self.listener.diagnostics)
         self.arrivals.clear()
         rp = NodeProcess("replay", ["-p", f"bag:={path}", "-p", f"rate:={float(rate)}",
-                                    "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0"],
+                                    "-p", f"wait_for_subscribers:={int(wait_n)}", "-p", "progress_period:=0.0"],
                          log_dir=self.tmp)
         try:
             rp.wait(timeout + len(stamps) / (100.0 * rate))
@@ -318,7 +323,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
     _env()
     seg = 10.0 if quick else 60.0
     total = 30.0 if quick else 3600.0
-    rate = 20.0
+    rate = float(os.environ.get("FDI_BENCH_MEMORY_RATE", "10"))
     loops = int(round(total / seg))
     bag = Path(tmp) / "seg"
     n = continuous_bag(bag, seg)
@@ -386,32 +391,81 @@ def run_memory(tmp: str, quick: bool) -> dict:
 
 
 def run(name: str, quick: bool) -> dict:
-    if name in ("pipeline_multi", "pipeline_memory"):
-        with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
-            return run_multi(tmp, quick) if name == "pipeline_multi" else run_memory(tmp, quick)
+    if name == "pipeline_latency":
+        return run_latency(quick)
     with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
+        if name == "pipeline_multi":
+            return run_multi(tmp, quick)
+        if name == "pipeline_memory":
+            return run_memory(tmp, quick)
         pl = _Pipeline(tmp)
         try:
-            if name == "pipeline_rate":
-                rates = [10.0] if quick else [10.0, 20.0, 40.0, 80.0, 160.0]
-                rows = []
-                for r in rates:
-                    stamps, seen = pl.replay(r)
-                    got = sum(1 for s in stamps if s in seen)
-                    rows.append({"rate_x": r, "measurements_per_s": 100.0 * r,
-                                 "published": len(stamps), "diagnosed": got})
-                ok = [row["measurements_per_s"] for row in rows if row["diagnosed"] == row["published"]]
-                return {"name": name, "rows": rows, "max_lossless_measurements_per_s": max(ok) if ok else 0.0}
-            stamps, seen = pl.replay(1.0)
-            lat = sorted((seen[s] - pl.arrivals[s]) * 1e3 for s in stamps if s in seen and s in pl.arrivals)
-            if not lat:
-                return {"name": name, "samples": 0}
-            p99 = lat[min(len(lat) - 1, int(round(0.99 * (len(lat) - 1))))]
-            return {"name": name, "samples": len(lat), "published": len(stamps),
-                    "latency_ms_median": statistics.median(lat), "latency_ms_p99": p99,
-                    "latency_ms_max": lat[-1]}
+            rates = [10.0] if quick else [10.0, 20.0, 40.0, 80.0, 160.0]
+            rows = []
+            for r in rates:
+                stamps, seen = pl.replay(r)
+                got = sum(1 for s in stamps if s in seen)
+                rows.append({"rate_x": r, "measurements_per_s": 100.0 * r,
+                             "published": len(stamps), "diagnosed": got})
+            ok = [row["measurements_per_s"] for row in rows if row["diagnosed"] == row["published"]]
+            return {"name": name, "rows": rows, "max_lossless_measurements_per_s": max(ok) if ok else 0.0}
         finally:
             pl.close()
+
+
+def _latency_stats(stamps, seen, arrivals) -> dict:
+    lat = sorted((seen[s] - arrivals[s]) * 1e3 for s in stamps if s in seen and s in arrivals)
+    if not lat:
+        return {"samples": 0, "published": len(stamps)}
+
+    def pct(q):
+        return lat[min(len(lat) - 1, int(round(q * (len(lat) - 1))))]
+    return {"samples": len(lat), "published": len(stamps), "latency_ms_median": statistics.median(lat),
+            "latency_ms_p90": pct(0.90), "latency_ms_p99": pct(0.99), "latency_ms_max": lat[-1],
+            "latency_ms_min": lat[0]}
+
+
+def run_latency(quick: bool) -> dict:
+    """Latency at 1x (100 Hz) over a continuous bag (20 s, 2,000 measurements; quick: set4),
+    ``rounds`` times, each in a fresh pipeline; the replay waits for the listener and the
+    estimator (2 subscribers) so no early sample is lost. (rclpy's experimental
+    EventsExecutor was tried in place of the SingleThreadedExecutor: the nodes did not come
+    up within 60 s and used a full core each, so it is not offered.)"""
+    rounds = 1 if quick else 2
+    out = {"name": "pipeline_latency", "rounds": rounds, "executors": {}}
+    with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
+        bag = "set4"
+        if not quick:
+            bag = str(Path(tmp) / "cont")
+            continuous_bag(bag, 20.0)
+        for rnd in range(rounds):
+            for ex in ("single",):
+                pl = _Pipeline(tmp)
+                try:
+                    load = loadavg()
+                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2)
+                    st = _latency_stats(stamps, seen, pl.arrivals)
+                    st["loadavg"] = load
+                    # the filter's own share: the estimator's compute time per step (its status)
+                    from .harness import status_values
+                    es = pl.listener.statuses("estimator: filter")
+                    if es:
+                        v = status_values(es[-1][2])
+                        st["estimator_compute_ms_mean"] = float(v.get("compute_ms_mean", "nan"))
+                        st["estimator_compute_ms_max"] = float(v.get("compute_ms_max", "nan"))
+                    out["executors"].setdefault(ex, []).append(st)
+                finally:
+                    pl.close()
+    # headline: the default executor's figures (median over rounds of each statistic)
+    for ex, runs in out["executors"].items():
+        ok = [r for r in runs if r.get("samples")]
+        for k in ("latency_ms_median", "latency_ms_p90", "latency_ms_p99", "latency_ms_max"):
+            if ok:
+                out.setdefault(ex + "_summary", {})[k] = statistics.median(r[k] for r in ok)
+    d = out.get("single_summary", {})
+    out.update({k: v for k, v in d.items()})
+    out["samples"] = sum(r.get("samples", 0) for r in out["executors"].get("single", []))
+    return out
 
 
 def print_result(r: dict) -> None:
@@ -445,8 +499,17 @@ def print_result(r: dict) -> None:
             print(f"{n:<16} {row['measurements_per_s']:>7,.0f} measurements/s: diagnosed "
                   f"{row['diagnosed']}/{row['published']}")
         print(f"{n:<16} highest lossless rate {r['max_lossless_measurements_per_s']:,.0f} measurements/s")
-    elif r.get("samples"):
-        print(f"{n:<16} 100 Hz: latency measurement -> /diagnostics median {r['latency_ms_median']:.2f} ms, "
-              f"p99 {r['latency_ms_p99']:.2f} ms, max {r['latency_ms_max']:.2f} ms ({r['samples']} samples)")
+    elif n == "pipeline_latency" and "executors" in r:
+        for ex, runs in r["executors"].items():
+            for i, x in enumerate(runs):
+                if not x.get("samples"):
+                    print(f"{n:<16} executor {ex:<6} round {i + 1}: no samples")
+                    continue
+                print(f"{n:<16} executor {ex:<6} round {i + 1}: 100 Hz latency measurement -> /diagnostics "
+                      f"median {x['latency_ms_median']:.2f} ms, p90 {x['latency_ms_p90']:.2f}, "
+                      f"p99 {x['latency_ms_p99']:.2f}, max {x['latency_ms_max']:.2f} ms "
+                      f"({x['samples']}/{x['published']} samples; load {x['loadavg']}); EKF step in the "
+                      f"estimator mean {x.get('estimator_compute_ms_mean', float('nan')):.3f} ms, max "
+                      f"{x.get('estimator_compute_ms_max', float('nan')):.3f} ms")
     else:
         print(f"{n:<16} no samples")
