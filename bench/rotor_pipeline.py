@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import time
@@ -30,6 +31,8 @@ def main(argv=None) -> int:
     ap.add_argument("--est-arg", action="append", default=[], help="extra -p for the estimator")
     ap.add_argument("--det-arg", action="append", default=[], help="extra -p for the detector")
     ap.add_argument("--replay-arg", action="append", default=[], help="extra -p for the replay")
+    ap.add_argument("--watch-estimates", action="store_true",
+                    help="also subscribe fdi/estimate (one more subscriber: more load) and report its lag")
     ap.add_argument("--domain", type=int, default=180 + os.getpid() % 40)
     a = ap.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = str(a.domain)
@@ -47,7 +50,9 @@ def main(argv=None) -> int:
     det_args = ["-p", "preset:=rotor_detector"]
     for x in a.det_arg:
         det_args += ["-p", x]
-    lis = Listener()   # /diagnostics only: the estimates go to the detector alone
+    # /diagnostics only unless --watch-estimates: the estimates go to the detector alone
+    lis = Listener(estimate_topics=["fdi/estimate"] if a.watch_estimates else [])
+    n_sub = 2 if a.watch_estimates else 1
     est = NodeProcess("estimator", est_args, log_dir=tmp, name="est")
     det = NodeProcess("detector", det_args, log_dir=tmp, name="det")
     try:
@@ -56,7 +61,7 @@ def main(argv=None) -> int:
                 if p.poll() is not None:
                     raise SystemExit(f"node exited:\n{p.output()}")
             return lis.diag_sub.get_publisher_count() >= 2 and any(
-                int(status_values(s).get("estimate_subscribers", "0")) >= 1
+                int(status_values(s).get("estimate_subscribers", "0")) >= n_sub
                 for _, _, s in lis.statuses("estimator: filter"))
         lis.wait_for(ready, 60, "nodes up")
         topics = "[rotor/displacements, rotor/shaft]"
@@ -65,13 +70,19 @@ def main(argv=None) -> int:
                 st0 = lis.statuses("estimator: filter")
                 v0 = status_values(st0[-1][2]) if st0 else {}
                 mark = len(lis.diagnostics)
+                mark_e = len(lis.estimates.get("fdi/estimate", []))
                 rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p",
                                             f"topics:={topics}", "-p", "wait_for_subscribers:=1",
                                             "-p", f"wait_topics:={topics}", "-p", "progress_period:=0.0",
                                             *[x for r in a.replay_arg for x in ("-p", r)]],
                                  log_dir=tmp, name=f"replay_{rate}_{run}")
-                rc = rp.wait(120)
-                t_exit = time.monotonic()
+                rp.wait(120)
+                # the replay's own log stamps (system time) of its first and last publication
+                out = rp.output()
+                wall_to_mono = time.time() - time.monotonic()
+                # (the "finished" line comes after waiting for the acknowledgements)
+                t_beg = float(re.search(r"\[(\d+\.\d+)\] \[replay\]: replaying", out).group(1)) - wall_to_mono
+                t_end = t_beg + float(re.search(r"replay finished: \d+ messages in ([\d.]+) s", out).group(1))
                 # wait until the detector has gone quiet (all queued estimates handled)
                 last, t_quiet = -1, time.monotonic()
                 while time.monotonic() - t_quiet < 3.0:
@@ -92,9 +103,13 @@ def main(argv=None) -> int:
                 print(f"rate {rate}x run {run}: bag {n_bag} samples ({n_bag / (1.0 / rate):.0f}/s "
                       f"offered); estimator processed {d['processed']}, missing {d['missing_samples']} "
                       f"in {d['gaps']} gaps, compute_ms_mean {float(v1['compute_ms_mean']):.3f}; "
-                      f"{n_diag} stamps diagnosed in {span:.2f} s, the last {times[-1] - t_exit:+.3f} s "
-                      f"after the replay exited -> "
-                      f"{d['processed'] / span:.0f} samples/s end to end (processed / diagnosis span); "
+                      f"replay published {t_end - t_beg:.3f} s; {n_diag} stamps diagnosed, the last "
+                      f"{times[-1] - t_end:.3f} s after the last publication -> "
+                      f"{d['processed'] / (times[-1] - t_beg):.0f} samples/s end to end (processed "
+                      f"/ first publication to last diagnosis); "
+                      + (f"last estimate {lis.estimates['fdi/estimate'][-1][0] - t_end:.3f} s after the last "
+                         f"publication ({len(lis.estimates['fdi/estimate']) - mark_e} estimates); "
+                         if a.watch_estimates else "") +
                       f"load {os.getloadavg()[0]:.2f}",
                       flush=True)
     finally:

@@ -152,7 +152,9 @@ class RotorAdapter:
                 "hardware_id": "rotor",
                 "publish_states": False,
                 "publish_every": 4,          # = evaluation.rotor_detect.PUBLISH_EVERY
-                "take_all": True}
+                "take_all": True,
+                "qos_depth": 10000}          # 2.5 s of 2 kHz rotor messages: a CPU stall is
+                                             # absorbed instead of overflowing the queue
 
     def __init__(self, ekf):
         self.names = tuple(ekf.model.output_names)
