@@ -133,3 +133,56 @@ def test_cli_modes_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert [m["whirl"] for m in out["modes"]] == ["backward", "forward"]
     assert 20 < out["modes"][0]["f_hz"] < 22.5
+
+
+def test_process_noise_over_gaps_is_psd_and_chained():
+    """Qd over a gap of lost samples: Van Loan over one sample, chained (docs/ROTOR.md: a
+    single Van Loan exponential over 11 ms gave eigenvalues of −2.5e-3 and, under 22 % sample
+    loss, a σ(θ) of 0 — the unbalance "false alarm" at 0.3 s)."""
+    from pathlib import Path
+
+    from fdi_ros.estimation.config import EKFConfig
+    from fdi_ros.paramfile import load_params
+    root = Path(__file__).resolve().parents[1]
+    ekf = ParameterEKF(EKFConfig.from_dict(load_params(root / "config/rotor.yaml", "estimator")))
+    nx, T = ekf.nx, ekf.T
+    Q1 = ekf._discrete_noise(np.zeros(2), T, cache=False)[:nx, :nx]
+    Phi = ekf.model.discretize(T).Phi
+    for k in (2, 22, 40):
+        Q = ekf._discrete_noise(np.zeros(2), k * T, cache=False)[:nx, :nx]
+        ref = Q1.copy()
+        for _ in range(k - 1):
+            ref = Phi @ ref @ Phi.T + Q1
+        assert np.linalg.eigvalsh(Q).min() > -1e-12 * np.abs(Q).max()
+        assert np.abs(Q - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_lossy_stream_keeps_sigma_and_raises_nothing():
+    """The reported case: the earlier preset's tuning (θ only, s_a = 1e-4, R = (1 µm)²) on the
+    healthy bag with 22 % of the samples dropped in bursts (fixed seed; its longest gap 22 samples):
+    σ(θ) stays positive and the unbalance rule raises nothing (before the chained Qd: σ(θ_s)
+    fell to 0 at 0.296 s and the rule reported ERROR)."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from fdi_ros.bagio.rotor_bag import read_rotor_bag
+    from fdi_ros.estimation.config import EKFConfig
+    from fdi_ros.evaluation.rotor_detect import ROTOR_TEMPLATE, run_rotor
+    from fdi_ros.paramfile import load_params
+    root = Path(__file__).resolve().parents[1]
+    e = load_params(root / "config/rotor.yaml", "estimator")
+    e.update({"plant.bearing_params": [], "estimate": ["theta_c", "theta_s"], "R": 1e-12,
+              "Q1": [0.0] * 22 + [1e-4] * 22, "Q2": [1.24e-13] * 2, "P0": list(e["P0"])[:46],
+              "theta0": [0.0] * 2, "theta_decay": [0.0] * 2, "theta_min": [-1.0] * 2,
+              "theta_max": [1.0] * 2})
+    cfg = EKFConfig.from_dict(e)
+    dp = {"faults": ["unbalance"], "unbalance": dict(ROTOR_TEMPLATE["unbalance"], C=5.0)}
+    d = read_rotor_bag(root / "bags/rotor_measured")
+    rng = np.random.default_rng(0)
+    keep = np.ones(len(d.t), bool)
+    while (~keep).sum() < 0.22 * len(d.t):      # bursts of mean 3.9 samples, as measured
+        L = rng.geometric(1 / 3.9); s0 = rng.integers(1, len(d.t) - L); keep[s0:s0 + L] = False
+    assert np.diff(np.flatnonzero(keep)).max() == 22     # an 11 ms step (0.274 -> 0.285 s)
+    rr = run_rotor(replace(d, t=d.t[keep], y=d.y[keep], u=d.u[keep]), cfg, dp, publish_every=1)
+    assert np.all(np.isfinite(rr.sigma["unbalance"])) and np.all(rr.sigma["unbalance"] > 0)
+    assert rr.level["unbalance"].max() == 0

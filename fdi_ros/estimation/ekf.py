@@ -171,7 +171,8 @@ class ParameterEKF:
 
     def _discrete_noise(self, u: np.ndarray, dt: float, cache: bool = True) -> np.ndarray:
         """Qd for the discrete-model path (and the UKF): ``Q1·dt`` (euler) or the Van Loan
-        integral of Q1 over the state block (van_loan, linearised at the current z), and
+        integral of Q1 over the state block (van_loan, linearised at the current z; over at
+        most one sample time, chained as Q ← ΦQΦᵀ + Q_h over a longer interval), and
         ``Q2·dt/T`` for θ; cached per dt when ``cache`` (LTI models)."""
         c = self.config
         key = round(float(dt), 9)
@@ -187,8 +188,18 @@ class ParameterEKF:
             Mv[:nx, :nx] = -A
             Mv[:nx, nx:] = c.Q1
             Mv[nx:, nx:] = A.T
-            E1 = expm(Mv * dt)
-            Qx = E1[nx:, nx:].T @ E1[:nx, nx:]
+            # Van Loan over at most one sample time, chained over longer intervals (a gap of
+            # lost samples): e^{−A·dt} of a stiff, damped model (the rotor) overflows the
+            # cancellation for dt ≳ 16 samples and Qd came out indefinite (eigenvalues
+            # −2.5e-3 at 22 samples, 11 ms). One sample: unchanged.
+            k = max(1, int(math.ceil(dt / self.T - 1e-9)))
+            E1 = expm(Mv * (dt / k))
+            Ph = E1[nx:, nx:].T
+            Qh = Ph @ E1[:nx, nx:]
+            Qh = 0.5 * (Qh + Qh.T)
+            Qx = Qh
+            for _ in range(k - 1):
+                Qx = Ph @ Qx @ Ph.T + Qh
             Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
         else:
             Qd[:nx, :nx] = c.Q1 * dt
