@@ -90,10 +90,14 @@ def main(argv=None) -> int:
                     if n != last:
                         last, t_quiet = n, time.monotonic()
                     time.sleep(0.2)
-                stamps, arr = {}, []
+                stamps, first_err = {}, {}
                 for t_arr, st, s in lis.statuses("detector: ", since=mark):
                     if s.level != b"\x03":
                         stamps.setdefault(st, t_arr)
+                    if s.level == b"\x02":
+                        f = s.name.split(": ", 1)[1]
+                        first_err[f] = min(first_err.get(f, st), st)
+                t0_ns = min(stamps) if stamps else 0
                 n_diag = len(stamps)
                 times = sorted(stamps.values())
                 span = times[-1] - times[0] if len(times) > 1 else float("nan")
@@ -110,6 +114,8 @@ def main(argv=None) -> int:
                       + (f"last estimate {lis.estimates['fdi/estimate'][-1][0] - t_end:.3f} s after the last "
                          f"publication ({len(lis.estimates['fdi/estimate']) - mark_e} estimates); "
                          if a.watch_estimates else "") +
+                      f"first ERROR (s from the first diagnosed stamp) "
+                      f"{ {f: round((v - t0_ns) / 1e9, 4) for f, v in first_err.items()} }; "
                       f"load {os.getloadavg()[0]:.2f}",
                       flush=True)
     finally:
