@@ -15,9 +15,12 @@ backend (``backend:=numba``).
 of continuous stamps (the shipped sets concatenated); per node the CPU it used during the
 replay (utime + stime from ``/proc/<pid>/stat`` over the wall time), the machine's total
 CPU (``/proc/stat``, other users included) and per pair whether it falls behind: samples
-diagnosed against published, and the lag of each ``/diagnostics`` arrival behind the
-measurement's schedule (arrival − first arrival − (stamp − first stamp)): a pair that
-cannot keep up shows a lag growing over the run. ``pipeline_memory``: one pair, the
+the estimator's own counters (received, processed; its latest status after the listener
+has drained) against the published samples, the detector's diagnostics seen by the
+benchmark's listener, and the lag of each ``/diagnostics`` arrival behind the
+measurement's schedule (arrival − first arrival − (stamp − first stamp)) as that listener
+sees it (one Python process receiving 1,000 messages/s: on a saturated machine it is itself
+the slowest consumer, hence the estimators' counters). ``pipeline_memory``: one pair, the
 resident size (``VmRSS`` of ``/proc/<pid>/status``) of replay, estimator and detector at the
 start and through a looped replay at a high rate until one hour of bag time has been
 processed (a 60 s bag looped 60 times at 10x, ``FDI_BENCH_MEMORY_RATE``; each loop jumps
@@ -263,10 +266,18 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                                        "-p", "progress_period:=0.0", "-r", f"__ns:=/{ns}"],
                             log_dir=tmp, name=f"{ns}_replay") for ns in nss]
         cpu0 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
-        m0, w0 = machine_cpu(), time.monotonic()
+        m0, w0 = machine_cpu(), time.monotonic()   # replays: CPU from their start (just now)
         load0 = loadavg()
-        for r in reps:
-            r.wait(seconds * 3 + 60)
+        rep_cpu = {ns: 0.0 for ns in nss}
+        t_end = time.monotonic() + seconds * 3 + 60
+        while any(r.poll() is None for r in reps) and time.monotonic() < t_end:
+            for ns, r in zip(nss, reps):   # last reading before each replay exits
+                if r.poll() is None:
+                    try:
+                        rep_cpu[ns] = cpu_seconds(r.proc.pid)
+                    except OSError:
+                        pass
+            time.sleep(0.5)
         cpu1 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
         m1, w1 = machine_cpu(), time.monotonic()
         load1 = loadavg()
@@ -275,12 +286,20 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
         def all_last():
             got = {pre for _, st, pre in lis.diag[mark:] if st == last}
             return all(f"{ns}/detector" in got for ns in nss)
-        try:
-            lis.wait_for(all_last, 10.0, "the last sample of every pair")
-        except TimeoutError:
-            pass
+        # let this listener drain its queue (until nothing new for 5 s, at most 120 s); the
+        # estimators' statuses (every 1 s, with their own received/processed counters)
+        # published after the replays' end arrive behind the detectors' diagnostics
+        prev, still, t_drain = -1, 0, time.monotonic() + 120
+        while time.monotonic() < t_drain and still < 5:
+            time.sleep(1.0)
+            with lis.lock:
+                cur = len(lis.diag)
+            still = still + 1 if cur == prev else 0
+            prev = cur
+        drain_s = time.monotonic() - w1
         with lis.lock:
             rows = list(lis.diag[mark:])
+            est_end = {ns: dict(lis.est.get(f"{ns}/estimator", {})) for ns in nss}
     finally:
         for p in procs.values():
             p.stop()
@@ -301,15 +320,25 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
             lag_first = lag_last = lag_max = float("nan")
         est_cpu = (cpu1[f"{ns}/estimator"] - cpu0[f"{ns}/estimator"]) / wall
         det_cpu = (cpu1[f"{ns}/detector"] - cpu0[f"{ns}/detector"]) / wall
-        behind = len(stamps) < n or not (lag_last - lag_first < 0.1)
+        ev = est_end[ns]
+        e_proc = int(ev.get("processed", "0"))
+        e_meas = int(ev.get("measurements", "0"))
+        e_pend = int(ev.get("pending", "0"))
+        # behind: the estimator's latest own count is short of the replayed samples, or the
+        # detector's diagnostics never arrived for every sample
+        behind = e_proc < n - 100 or len(stamps) < n
         per_pair.append({"ns": ns, "published": n, "diagnosed": len(stamps),
+                         "estimator_received": e_meas, "estimator_processed": e_proc,
+                         "estimator_pending": e_pend,
+                         "replay_cpu_percent": 100 * (rep_cpu[ns]) / wall,
                          "estimator_cpu_percent": 100 * est_cpu, "detector_cpu_percent": 100 * det_cpu,
                          "lag_ms_first_tenth": 1e3 * lag_first, "lag_ms_last_tenth": 1e3 * lag_last,
                          "lag_ms_max": 1e3 * lag_max, "falls_behind": bool(behind)})
     busy = (m1[0] - m0[0]) / max(m1[1] - m0[1], 1)
     return {"name": "pipeline_multi", "pairs": pairs, "bag_seconds": seconds, "rate_hz": 100.0,
-            "wall_s": wall, "pairs_detail": per_pair,
+            "wall_s": wall, "listener_drain_s": drain_s, "pairs_detail": per_pair,
             "nodes_cpu_percent_total": sum(r["estimator_cpu_percent"] + r["detector_cpu_percent"] for r in per_pair),
+            "replays_cpu_percent_total": sum(r["replay_cpu_percent"] for r in per_pair),
             "estimator_cpu_percent_median": statistics.median(r["estimator_cpu_percent"] for r in per_pair),
             "detector_cpu_percent_median": statistics.median(r["detector_cpu_percent"] for r in per_pair),
             "machine_busy_percent_of_all_cores": 100 * busy, "cores": os.cpu_count(),
@@ -474,16 +503,20 @@ def print_result(r: dict) -> None:
         print(f"{n:<16} not implemented")
     elif n == "pipeline_multi":
         for p in r["pairs_detail"]:
-            print(f"{n:<16} /{p['ns']}: diagnosed {p['diagnosed']}/{p['published']}, CPU estimator "
-                  f"{p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % of a core, "
-                  f"lag first/last tenth {p['lag_ms_first_tenth']:.1f}/{p['lag_ms_last_tenth']:.1f} ms "
-                  f"(max {p['lag_ms_max']:.1f}){' FALLS BEHIND' if p['falls_behind'] else ''}")
+            print(f"{n:<16} /{p['ns']}: estimator received/processed {p['estimator_received']}/"
+                  f"{p['estimator_processed']} of {p['published']} (its latest status), detector "
+                  f"diagnosed {p['diagnosed']}; CPU estimator {p['estimator_cpu_percent']:.1f} % detector "
+                  f"{p['detector_cpu_percent']:.1f} % replay {p['replay_cpu_percent']:.1f} % of a core; "
+                  f"listener-seen lag first/last tenth {p['lag_ms_first_tenth']:.1f}/"
+                  f"{p['lag_ms_last_tenth']:.1f} ms (max {p['lag_ms_max']:.1f})"
+                  f"{' FALLS BEHIND' if p['falls_behind'] else ''}")
         print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s: nodes use "
               f"{r['nodes_cpu_percent_total']:.0f} % of one core in total (median estimator "
-              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %); "
+              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %), "
+              f"the ten replays {r['replays_cpu_percent_total']:.0f} %; "
               f"machine busy {r['machine_busy_percent_of_all_cores']:.0f} % of {r['cores']} cores (all users); "
-              f"load {r['loadavg_start']} -> {r['loadavg_end']}; "
-              f"{'some pair falls behind' if r['any_falls_behind'] else 'no pair falls behind'}")
+              f"load {r['loadavg_start']} -> {r['loadavg_end']}; listener drained {r['listener_drain_s']:.0f} s "
+              f"after the end; {'some pair falls behind' if r['any_falls_behind'] else 'no pair falls behind'}")
     elif n == "pipeline_memory":
         print(f"{n:<16} {r['bag_seconds_processed']:.0f} of {r['bag_seconds_target']:.0f} s bag time "
               f"({r['samples_diagnosed']}/{r['samples_target']} samples) at {r['rate_x']:g}x in "
