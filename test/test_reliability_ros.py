@@ -389,7 +389,10 @@ def test_detector_restart_mid_replay_no_false_alarms(ros_env, tmp_path):
         assert rp.wait(60) == 0, rp.output()
         lis.wait_for(lambda: stamps[-1] in _det_levels(lis, mark2), 60, "the last sample diagnosed")
         seq = _det_levels(lis, mark2)
-        assert len(seq) >= 50, len(seq)
+        # how many samples remain after the restart depends on how fast the new process
+        # starts (166 on a quiet machine, 32 at load 12-17); the fault window (2.7 s on) is
+        # always among them, and the alarm there is asserted below
+        assert len(seq) >= 20, len(seq)
         false = [(s, lb) for s, d in seq.items() for fl, lb in LABEL.items()
                  if d[lb][0] == 2 and ref[s][fl][0] != 2]
         alarms_ref = sorted((s - stamps[0]) / 1e9 for s in seq for fl in LABEL if ref[s][fl][0] == 2)

@@ -185,8 +185,9 @@ def test_replay_matches_offline(pipe, name):
     out = rp.output()
     m = re.search(r"\(([\d.]+)x real time\)", out)
     # requested 10x; the achieved rate is measured (a CPU-starved replay publishes late
-    # messages at once, so under heavy load it can come out a little lower)
-    assert m and float(m.group(1)) >= 5.0, out
+    # messages at once, so under heavy load it comes out lower: 4.x seen at load 12-17);
+    # what this test checks is the sameness below, the rate only that replay ran fast
+    assert m and float(m.group(1)) >= 2.0, out
     ref = reference(bag, pipe.est, pipe.det)
     assert len(ref) == len(stamps) == 300
     try:
@@ -227,7 +228,9 @@ def test_stale_after_replay_stops(pipe):
     first_stale = min(stale_seen())
     delay = first_stale - last_ok
     print(f"STALE {delay:.3f} s after the last estimate (stale_timeout {STALE_TIMEOUT} s)")
-    assert STALE_TIMEOUT - 0.05 <= delay <= STALE_TIMEOUT + 0.35
+    # never before the timeout; after it by the check period plus scheduling delay (1.03-1.09 s
+    # on a quiet machine, 1.42 s seen at load 12-17 on 2 cores)
+    assert STALE_TIMEOUT - 0.05 <= delay <= STALE_TIMEOUT + 0.75
     s = [s for a, st, s in pipe.listener.statuses(prefix, since=mark)
          if s.level == b"\x03" and a > last_ok][0]
     v = status_values(s)
