@@ -221,3 +221,26 @@ def test_bearing_parameters_discretisation_exact_at_grid_points_and_jacobians():
         RotorModel(m0.params, None, "guyan", matrices=m0.mats, bearing_params=(3,))
     with pytest.raises(ValueError, match="bearing_params"):
         build_from_dict({"reduction": "guyan", "bearing_params": ["n2"]})
+
+
+def test_batched_step_with_bearing_parameters_equals_row_by_row():
+    """The UKF propagates all sigma points in one call: with bearing parameters each row has
+    its own δ and so its own map; rows of a batch must equal single steps."""
+    m = build_from_dict({"reduction": "guyan", "measured": ["n3_y", "n3_z", "n9_y", "n9_z"],
+                         "rpm": 1000.0, "bearing_params": [2, 10]})
+    d = m.discretize(1e-4)
+    rng = np.random.default_rng(3)
+    X = 1e-6 * rng.standard_normal((5, m.nx))
+    P = np.zeros((5, m.np_))
+    P[:, :2] = 1e-5 * rng.standard_normal((5, 2))
+    P[:, 2:] = rng.uniform(-0.5, 0.5, (5, m.np_ - 2))
+    u = np.array([1.0e4, 0.0])
+    batch = d.step(X, u, P)
+    rows = np.stack([d.step(X[i], u, P[i]) for i in range(5)])
+    assert np.array_equal(batch, rows)
+    # without bearing columns a batch shares one map
+    m0 = build_from_dict({"reduction": "guyan", "measured": ["n3_y", "n3_z", "n9_y", "n9_z"], "rpm": 1000.0})
+    d0 = m0.discretize(1e-4)
+    P0 = P[:, :2]
+    np.testing.assert_allclose(d0.step(X, u, P0), np.stack([d0.step(X[i], u, P0[i]) for i in range(5)]),
+                               rtol=1e-12, atol=1e-20)

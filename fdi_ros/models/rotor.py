@@ -397,9 +397,13 @@ class BearingDiscretization:
     def step(self, x, u, p):
         x = np.asarray(x, float)
         p = np.asarray(p, float)
-        Phi, Gam, _, _ = self.matrices(p)
         if x.ndim == 1:
+            Phi, Gam, _, _ = self.matrices(p)
             return Phi @ x + Gam @ _force(self.theta_known + p[:2], np.asarray(u, float))
+        if p.ndim > 1 and p.shape[-1] > 2:
+            # batched (the UKF's sigma points) with bearing parameters: each row its own map
+            return np.stack([self.step(xi, u, pi) for xi, pi in zip(x, p)])
+        Phi, Gam, _, _ = self.matrices(p if p.ndim == 1 else p[0])
         F = _cmul(self.theta_known + p[..., :2], np.asarray(u, float))
         return x @ Phi.T + F @ Gam.T
 
