@@ -237,7 +237,7 @@ def test_batched_step_with_bearing_parameters_equals_row_by_row():
     u = np.array([1.0e4, 0.0])
     batch = d.step(X, u, P)
     rows = np.stack([d.step(X[i], u, P[i]) for i in range(5)])
-    assert np.array_equal(batch, rows)
+    np.testing.assert_allclose(batch, rows, rtol=1e-10, atol=1e-12 * np.abs(rows).max())
     # without bearing columns a batch shares one map
     m0 = build_from_dict({"reduction": "guyan", "measured": ["n3_y", "n3_z", "n9_y", "n9_z"], "rpm": 1000.0})
     d0 = m0.discretize(1e-4)

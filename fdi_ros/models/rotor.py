@@ -401,11 +401,29 @@ class BearingDiscretization:
             Phi, Gam, _, _ = self.matrices(p)
             return Phi @ x + Gam @ _force(self.theta_known + p[:2], np.asarray(u, float))
         if p.ndim > 1 and p.shape[-1] > 2:
-            # batched (the UKF's sigma points) with bearing parameters: each row its own map
-            return np.stack([self.step(xi, u, pi) for xi, pi in zip(x, p)])
+            return self._step_rows(x, np.asarray(u, float), p)
         Phi, Gam, _, _ = self.matrices(p if p.ndim == 1 else p[0])
         F = _cmul(self.theta_known + p[..., :2], np.asarray(u, float))
         return x @ Phi.T + F @ Gam.T
+
+    def _step_rows(self, x, u, p):
+        """Batched step (the UKF's sigma points) with bearing parameters: each row has its
+        own δ, so its own interpolated map (as :meth:`matrices`); rows in the same cell of a
+        bearing's grid share one product."""
+        F = _cmul(self.theta_known + p[:, :2], u)
+        out = x @ self.Phi.T + F @ self.Gamma.T
+        delta = p[:, 2:]
+        for j in range(delta.shape[1]):
+            dj = delta[:, j]
+            g = np.floor(dj / self.grid).astype(int)
+            moved = dj != 0.0
+            for gv in np.unique(g[moved]):
+                rows = np.flatnonzero(moved & (g == gv))
+                oP, oG, sP, sG = self._cell(j, int(gv))
+                w = (dj[rows] - gv * self.grid)[:, None]
+                xr, Fr = x[rows], F[rows]
+                out[rows] += xr @ oP.T + Fr @ oG.T + w * (xr @ sP.T + Fr @ sG.T)
+        return out
 
     def jacobians(self, x, u, p):
         x = np.asarray(x, float)
