@@ -44,44 +44,11 @@ def _matmul(A, B):
 
 @njit(cache=True, nogil=True)
 def _lu_solve(A, B):
-    """Solve A X = B (A n×n, B n×m) by LU with partial pivoting; A, B are copied."""
-    n = A.shape[0]
-    m = B.shape[1]
-    LU = A.copy()
-    X = B.copy()
-    for k in range(n):
-        piv = k
-        big = abs(LU[k, k])
-        for i in range(k + 1, n):
-            v = abs(LU[i, k])
-            if v > big:
-                big = v
-                piv = i
-        if piv != k:
-            for j in range(n):
-                t = LU[k, j]
-                LU[k, j] = LU[piv, j]
-                LU[piv, j] = t
-            for j in range(m):
-                t = X[k, j]
-                X[k, j] = X[piv, j]
-                X[piv, j] = t
-        d = LU[k, k]
-        for i in range(k + 1, n):
-            f = LU[i, k] / d
-            if f != 0.0:
-                LU[i, k] = f
-                for j in range(k + 1, n):
-                    LU[i, j] -= f * LU[k, j]
-                for j in range(m):
-                    X[i, j] -= f * X[k, j]
-    for k in range(n - 1, -1, -1):
-        d = LU[k, k]
-        for j in range(m):
-            s = X[k, j]
-            for i in range(k + 1, n):
-                s -= LU[k, i] * X[i, j]
-            X[k, j] = s / d
+    """Solve A X = B (A n×n, B n×m) by LU with partial pivoting; A, B are not modified
+    (:func:`_lu_solve_ws` into fresh buffers)."""
+    LU = np.empty_like(A)
+    X = np.empty((A.shape[0], B.shape[1]))
+    _lu_solve_ws(A, B, LU, X)
     return X
 
 
