@@ -19,8 +19,54 @@ def test_jacobians_match_finite_differences(model):
         A, Bp, Bu = model.jacobians(x, u, p)
         An, Bpn, Bun = numerical_jacobians(model, x, u, p, eps=1e-7)
         np.testing.assert_allclose(A, An, rtol=1e-5, atol=1e-6 * np.abs(An).max())
-        np.testing.assert_allclose(Bp, Bpn, rtol=1e-5, atol=1e-8)
+        # central differences at eps carry a round-off of about |f_i|·1e-16/eps in row i
+        # (the anti-windup row di2 = e·(1 − g) has |f| ≈ |e| ≈ 20 and ∂/∂f_a down to 1e-9)
+        atol_row = 1e-8 + 1e-16 * np.abs(model.f(x, u, p)) / 1e-7
+        assert np.all(np.abs(Bp - Bpn) <= 1e-5 * np.abs(Bpn) + 10 * atol_row[:, None]), (Bp, Bpn)
         np.testing.assert_allclose(Bu, Bun, rtol=1e-5, atol=1e-8)
+
+
+def test_soft_antiwindup_gate_jacobian_is_exact_where_it_matters():
+    """In the gate's transition band (|i_ref| ≈ imax) the anti-windup row's partials are
+    large; wider central differences (smooth there) must agree to 1e-6 relative."""
+    m = SoftActuator()
+    q = m.params
+    for sgn in (1.0, -1.0):
+        for de in (-3.0, -0.5, 0.0, 0.5, 3.0):
+            e = sgn * de
+            i2 = (sgn * (q.imax + 0.2) - q.Kr * e) * q.taui / q.Kr   # i_ref = ±(imax + 0.2 A)
+            x = np.array([e + 1.0, i2, 1.0, 0.02, 0.0, 0.0])
+            u, p = np.array([5.0]), np.array([0.0, 0.0, 0.0])
+            A, Bp, _ = m.jacobians(x, u, p)
+            An, Bpn, _ = numerical_jacobians(m, x, u, p, eps=1e-5)
+            np.testing.assert_allclose(A[1], An[1], rtol=1e-6, atol=1e-9)
+            np.testing.assert_allclose(Bp[1], Bpn[1], rtol=1e-6, atol=1e-9)
+
+
+def test_soft_antiwindup_freezes_i2_only_when_saturated_and_pushing():
+    """di2 = e·(1 − g): ≈ 0 beyond the limit with e pushing further, ≈ e inside the limit
+    or when e pulls back; antiwindup = 0 restores the plain integrator di2 = e."""
+    m = SoftActuator()
+    q = m.params
+    off = SoftActuator(q.with_(antiwindup=0.0))
+    def x_for(i_ref, e):
+        return np.array([e, (i_ref - q.Kr * e) * q.taui / q.Kr, 0.0, 0.0, 0.0, 0.0])
+    zero_p, u = np.zeros(3), np.zeros(1)
+    for i_ref, e, frozen in [(15.0, 20.0, True), (-15.0, -20.0, True), (15.0, -20.0, False),
+                             (-15.0, 20.0, False), (5.0, 20.0, False), (-5.0, -20.0, False)]:
+        di2 = m.f(x_for(i_ref, e), u, zero_p)[1]
+        if frozen:
+            assert abs(di2) < 1e-3 * abs(e)
+        else:
+            assert di2 == pytest.approx(e, rel=1e-3)
+        assert off.f(x_for(i_ref, e), u, zero_p)[1] == pytest.approx(e, rel=1e-15)
+
+
+def test_antiwindup_parameters_are_validated():
+    with pytest.raises(ValueError, match="aw_di"):
+        ActuatorParams.from_dict({"aw_di": 0.0})
+    with pytest.raises(ValueError, match="antiwindup"):
+        ActuatorParams.from_dict({"antiwindup": 2.0})
 
 
 def test_measurement_jacobian_divides_by_alpha():

@@ -650,18 +650,8 @@ def _integrate_ws(kind, z, u, dt, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx, k1, 
             x[i] = x[i] + c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(cache=True, nogil=True)
-def _soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
-    """``actuator_jit.soft_f`` on scalars (same expressions, same order)."""
-    Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, vs, Jm, Qcl, Jl, tauf = (
-        q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12], q[13])
-    e = n_f - n_m
-    i_ref = Kr * (e + i2 / taui) + p0
-    i_m = imax * math.tanh(i_ref / imax)
-    Qg = kg * (s0 - s_l) + dg * (n_m / N - n_l)
-    dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m / vs) - Qg / N) / Jm
-    dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l / vs)) / Jl
-    return (u0 - n_f) / tauf, e, dn_m, dn_l, n_m / N, n_l
+#: the soft model's right-hand side on scalars (one definition, in ``actuator_jit``)
+_soft_rhs = aj.soft_rhs
 
 
 @njit(cache=True, nogil=True)
@@ -966,12 +956,16 @@ def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx
     return nis, finite
 
 
+#: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS``)
+_NQ = len(aj.SOFT_PARAMS)
+
+
 @njit(cache=True, nogil=True)
 def _unpack(C, n, nx, nu, ny):
     nt = n - nx
     o = 0
-    q = C[o:o + 14]
-    o += 14
+    q = C[o:o + _NQ]
+    o += _NQ
     A, o = _take(C, o, nx, nx)
     Bp, o = _take(C, o, nx, 3)
     Bu, o = _take(C, o, nx, nu)
@@ -1086,7 +1080,7 @@ class FastPath:
         n, nx, nu, ny = ekf.n, self.nx, self.Bu.shape[1], self.H.shape[0]
         A = self.A if self.kind == "linear" else np.zeros((nx, nx))
         Bp = self.Bp if self.kind == "linear" else np.zeros((nx, 3))
-        q = np.zeros(14)
+        q = np.zeros(_NQ)
         q[: self.q.size] = self.q
         parts = [q, A, Bp, self.Bu, self.Ft, self.Qc, self.H, self.R, np.zeros((n, n)), np.zeros((n, n))]
         self.C = np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(x, float)) for x in parts]))

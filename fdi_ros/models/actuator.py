@@ -51,6 +51,9 @@ class ActuatorParams:
     Qsl: float = 3.0         # load stiction [N·m] (complex model)
     smax: float = 0.5        # load end stops [rad] (complex model)
     vsmooth: float = 0.5     # tanh friction smoothing width, motor-side speed [rad/s]
+    antiwindup: float = 1.0  # soft model: 1 = smooth anti-windup of i2, 0 = none
+    aw_di: float = 0.5       # soft anti-windup: width of the current gate around imax [A]
+    aw_de: float = 1.0       # soft anti-windup: width of the speed-error gate [rad/s]
 
     def with_(self, **kw) -> "ActuatorParams":
         return replace(self, **kw)
@@ -68,6 +71,11 @@ class ActuatorParams:
         for k, v in d.items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
                 raise ValueError(f"actuator parameter {k!r} must be a finite number, got {v!r}")
+        for k in ("aw_di", "aw_de"):
+            if k in d and d[k] <= 0:
+                raise ValueError(f"actuator parameter {k!r} is a gate width and must be > 0, got {d[k]!r}")
+        if "antiwindup" in d and not 0.0 <= d["antiwindup"] <= 1.0:
+            raise ValueError(f"actuator parameter 'antiwindup' must lie in [0, 1] (1 = on), got {d['antiwindup']!r}")
         return cls(**{k: float(v) for k, v in d.items()})
 
 
@@ -131,11 +139,35 @@ class LinearActuator(_ActuatorBase):
         return self.A, self.Bp, self.Bu
 
 
+def _logistic(v):
+    return 0.5 * (1.0 + np.tanh(0.5 * v))
+
+
+def _aw_gate(q: ActuatorParams, i_ref, e):
+    """The soft model's anti-windup gate ``g`` and its partials ``∂g/∂i_ref``, ``∂g/∂e``.
+
+    ``g = aw·[L(a₊)·L(b) + L(a₋)·(1 − L(b))]``, ``a± = (±i_ref − imax)/aw_di``,
+    ``b = e/aw_de``: near 1 while the current demand is beyond the limit and the speed error
+    pushes it further, near 0 otherwise; smooth everywhere, so the EKF's Jacobian exists.
+    """
+    ap = (i_ref - q.imax) / q.aw_di
+    an = (-i_ref - q.imax) / q.aw_di
+    Lp, Ln, Le = _logistic(ap), _logistic(an), _logistic(e / q.aw_de)
+    g = q.antiwindup * (Lp * Le + Ln * (1.0 - Le))
+    g_i = q.antiwindup * (Lp * (1.0 - Lp) * Le - Ln * (1.0 - Ln) * (1.0 - Le)) / q.aw_di
+    g_e = q.antiwindup * (Lp - Ln) * Le * (1.0 - Le) / q.aw_de
+    return g, g_i, g_e
+
+
 class SoftActuator(_ActuatorBase):
     """Soft nonlinear 6-state model ``[n_f, i2, n_m, n_l, s0, s_l]`` (differentiable).
 
     ``dn_f = (n_ref − n_f)/tauf``; ``e = n_f − n_m``; ``i_ref = Kr·(e + i2/taui) + f_a``;
-    ``i_m = imax·tanh(i_ref/imax)``; ``di2 = e``;
+    ``i_m = imax·tanh(i_ref/imax)``; ``di2 = e·(1 − g)`` with the smooth anti-windup gate
+    ``g = aw·[L((i_ref − imax)/aw_di)·L(e/aw_de) + L((−i_ref − imax)/aw_di)·L(−e/aw_de)]``,
+    ``L`` the logistic function: the integrator is frozen (g → 1) while the demand exceeds
+    the limit and the error drives it further, as the complex model's hard anti-windup does
+    (ACTUATOR.md's common equations), and runs freely otherwise (``antiwindup = 0``: no gate);
     ``Qg = kg·(s0 − s_l) + dg·(n_m/N − n_l)``;
     ``Jm·dn_m = Kq·i_m − bm·n_m − Qcm·tanh(n_m/v) − Qg/N``;
     ``Jl·dn_l = Qg − Q_l − Qcl·tanh(N·n_l/v)``; ``ds0 = n_m/N``; ``ds_l = n_l``.
@@ -153,10 +185,12 @@ class SoftActuator(_ActuatorBase):
         e = n_f - n_m
         i_ref = q.Kr * (e + i2 / q.taui) + p[..., 0]
         i_m = q.imax * np.tanh(i_ref / q.imax)
+        g = _aw_gate(q, i_ref, e)[0]
         Qg = q.kg * (s0 - s_l) + q.dg * (n_m / q.N - n_l)
         dn_m = (q.Kq * i_m - q.bm * n_m - q.Qcm * np.tanh(n_m / q.vsmooth) - Qg / q.N) / q.Jm
         dn_l = (Qg - p[..., 2] - q.Qcl * np.tanh(q.N * n_l / q.vsmooth)) / q.Jl
-        return np.stack([(u[..., 0] - n_f) / q.tauf, e, dn_m, dn_l, n_m / q.N, n_l], axis=-1)
+        return np.stack([(u[..., 0] - n_f) / q.tauf, e * (1.0 - g), dn_m, dn_l, n_m / q.N, n_l],
+                        axis=-1)
 
     def jacobians(self, x, u, p):
         q = self.params
@@ -169,7 +203,11 @@ class SoftActuator(_ActuatorBase):
         a = q.Kq * sech2_i * q.Kr / q.Jm                        # d(dn_m)/d e
         A = np.zeros((6, 6))
         A[0, 0] = -1.0 / q.tauf
-        A[1, 0], A[1, 2] = 1.0, -1.0
+        # di2 = e·(1 − g(i_ref, e)): total derivative in e (directly and through i_ref)
+        g, g_i, g_e = _aw_gate(q, i_ref, e)
+        d_e = (1.0 - g) - e * (g_e + g_i * q.Kr)
+        A[1, 0], A[1, 2] = d_e, -d_e
+        A[1, 1] = -e * g_i * q.Kr / q.taui
         # dn_m row
         A[2, 0] = a
         A[2, 1] = a / q.taui
@@ -185,6 +223,7 @@ class SoftActuator(_ActuatorBase):
         A[4, 2] = 1.0 / q.N
         A[5, 3] = 1.0
         Bp = np.zeros((6, 3))
+        Bp[1, 0] = -e * g_i
         Bp[2, 0] = q.Kq * sech2_i / q.Jm
         Bp[3, 2] = -1.0 / q.Jl
         Bu = np.zeros((6, 1))

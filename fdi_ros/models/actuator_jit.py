@@ -33,7 +33,7 @@ def available() -> bool:
 
 #: order of the physical parameters in the array the compiled functions take
 SOFT_PARAMS = ("Kr", "taui", "imax", "kg", "dg", "N", "Kq", "bm", "Qcm", "vsmooth", "Jm",
-               "Qcl", "Jl", "tauf")
+               "Qcl", "Jl", "tauf", "antiwindup", "aw_di", "aw_de")
 
 
 def soft_param_array(params) -> np.ndarray:
@@ -42,28 +42,52 @@ def soft_param_array(params) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def soft_f(x, off, u0, p0, p2, q, out, ooff):
-    """Soft model ``f`` for ``x[off:off+6]`` with ``f_a = p0``, ``Q_l = p2`` → ``out[ooff:ooff+6]``."""
+def _logistic(v):
+    return 0.5 * (1.0 + math.tanh(0.5 * v))
+
+
+@njit(cache=True, nogil=True)
+def aw_gate(q, i_ref, e):
+    """``SoftActuator``'s anti-windup gate ``g`` and ``∂g/∂i_ref``, ``∂g/∂e`` on scalars."""
+    imax = q[2]
+    aw = q[14]
+    wi = q[15]
+    we = q[16]
+    Lp = _logistic((i_ref - imax) / wi)
+    Ln = _logistic((-i_ref - imax) / wi)
+    Le = _logistic(e / we)
+    g = aw * (Lp * Le + Ln * (1.0 - Le))
+    g_i = aw * (Lp * (1.0 - Lp) * Le - Ln * (1.0 - Ln) * (1.0 - Le)) / wi
+    g_e = aw * (Lp - Ln) * Le * (1.0 - Le) / we
+    return g, g_i, g_e
+
+
+@njit(cache=True, nogil=True)
+def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
+    """Soft model ``f`` on scalars with ``f_a = p0``, ``Q_l = p2``: the six derivatives."""
     Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, vs, Jm, Qcl, Jl, tauf = (
         q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12], q[13])
-    n_f = x[off]
-    i2 = x[off + 1]
-    n_m = x[off + 2]
-    n_l = x[off + 3]
-    s0 = x[off + 4]
-    s_l = x[off + 5]
     e = n_f - n_m
     i_ref = Kr * (e + i2 / taui) + p0
     i_m = imax * math.tanh(i_ref / imax)
+    g = aw_gate(q, i_ref, e)[0]
     Qg = kg * (s0 - s_l) + dg * (n_m / N - n_l)
     dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m / vs) - Qg / N) / Jm
     dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l / vs)) / Jl
-    out[ooff] = (u0 - n_f) / tauf
-    out[ooff + 1] = e
-    out[ooff + 2] = dn_m
-    out[ooff + 3] = dn_l
-    out[ooff + 4] = n_m / N
-    out[ooff + 5] = n_l
+    return (u0 - n_f) / tauf, e * (1.0 - g), dn_m, dn_l, n_m / N, n_l
+
+
+@njit(cache=True, nogil=True)
+def soft_f(x, off, u0, p0, p2, q, out, ooff):
+    """Soft model ``f`` for ``x[off:off+6]`` with ``f_a = p0``, ``Q_l = p2`` → ``out[ooff:ooff+6]``."""
+    d0, d1, d2, d3, d4, d5 = soft_rhs(q, u0, p0, p2, x[off], x[off + 1], x[off + 2],
+                                      x[off + 3], x[off + 4], x[off + 5])
+    out[ooff] = d0
+    out[ooff + 1] = d1
+    out[ooff + 2] = d2
+    out[ooff + 3] = d3
+    out[ooff + 4] = d4
+    out[ooff + 5] = d5
 
 
 @njit(cache=True, nogil=True)
@@ -86,8 +110,11 @@ def soft_jacobians(x, p0, q, A, Bp):
     sech2_l = 1.0 - t * t
     a = Kq * sech2_i * Kr / Jm
     A[0, 0] = -1.0 / tauf
-    A[1, 0] = 1.0
-    A[1, 2] = -1.0
+    g, g_i, g_e = aw_gate(q, i_ref, e)
+    d_e = (1.0 - g) - e * (g_e + g_i * Kr)
+    A[1, 0] = d_e
+    A[1, 1] = -e * g_i * Kr / taui
+    A[1, 2] = -d_e
     A[2, 0] = a
     A[2, 1] = a / taui
     A[2, 2] = -a - (bm + Qcm * sech2_m / vs + dg / N ** 2) / Jm
@@ -100,5 +127,6 @@ def soft_jacobians(x, p0, q, A, Bp):
     A[3, 5] = -kg / Jl
     A[4, 2] = 1.0 / N
     A[5, 3] = 1.0
+    Bp[1, 0] = -e * g_i
     Bp[2, 0] = Kq * sech2_i / Jm
     Bp[3, 2] = -1.0 / Jl

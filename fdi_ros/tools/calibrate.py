@@ -24,14 +24,19 @@ from ..sim.scenario import data_set, random_variant
 from .common import fail, load_estimator
 
 
-def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed: int = 1000):
+def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed=1000):
+    """Fault-free runs per set: ``n_seeds`` noise seeds of the twin and ``n_variants`` random
+    variants, for each seed family in ``first_seed`` (an int or a sequence of ints ≥ 1000:
+    several families widen the class of loads and references the thresholds are fitted to)."""
+    families = [first_seed] if isinstance(first_seed, int) else list(first_seed)
     scs = []
-    for n in sets:
-        for seed in range(first_seed, first_seed + n_seeds):
-            scs.append(data_set(n, seed=seed).fault_free())
-        for i in range(n_variants):
-            rng = np.random.default_rng([n, first_seed + i, 7])
-            scs.append(random_variant(data_set(n), rng, name=f"set{n}_cal{i}").fault_free())
+    for fam in families:
+        for n in sets:
+            for seed in range(fam, fam + n_seeds):
+                scs.append(data_set(n, seed=seed).fault_free())
+            for i in range(n_variants):
+                rng = np.random.default_rng([n, fam + i, 7])
+                scs.append(random_variant(data_set(n), rng, name=f"set{n}_cal{fam + i}").fault_free())
     groups: dict = {}
     for s in scs:
         groups.setdefault(s.model, []).append(s)
@@ -51,8 +56,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sets", default="1,2,3,4")
     ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
     ap.add_argument("--variants", type=int, default=10, help="fault-free random variants per set")
-    ap.add_argument("--first-seed", type=int, default=1000,
-                    help="first calibration seed (default 1000; evaluation uses 0 up)")
+    ap.add_argument("--first-seed", default="1000",
+                    help="first calibration seed, or several comma-separated seed families, "
+                         "e.g. 1000,2000 (each >= 1000; evaluation uses 0 up; default 1000)")
     ap.add_argument("--margin", type=float, default=0.1, help="C = max × (1 + margin)")
     ap.add_argument("--nis-gate", type=float, default=40.0)
     ap.add_argument("--tau", type=float, default=0.0, help="rebase: baseline time constant [s]")
@@ -83,11 +89,15 @@ def main(argv=None) -> int:
         src = f"bags {a.bags}"
     else:
         sets = [int(s) for s in a.sets.split(",")]
-        if a.first_seed < 1000:
+        try:
+            fams = [int(v) for v in str(a.first_seed).split(",") if v.strip()]
+        except ValueError:
+            return fail(prog, f"--first-seed: expected integers like 1000 or 1000,2000, got {a.first_seed!r}")
+        if not fams or min(fams) < 1000:
             return fail(prog, f"--first-seed: must be >= 1000 (seeds below are evaluation seeds), got {a.first_seed}")
-        data = calibration_runs(sets, a.seeds, a.variants, a.first_seed)
-        src = (f"fault-free sets {sets}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
-               f"{a.variants} variants per set")
+        data = calibration_runs(sets, a.seeds, a.variants, fams)
+        src = ", ".join(f"seeds {f}..{f + a.seeds - 1}" for f in fams)
+        src = f"fault-free sets {sets}, {src}, {a.variants} variants per set and family"
     from tqdm import tqdm
     bar = tqdm(total=len(data), desc="calibrating", file=sys.stderr, disable=None)
     cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
