@@ -44,3 +44,4 @@ estimator:
     theta_max: [1.0, 1.0, 2.0, 2.0]
     sample_time: 0.0005
     q_discretization: van_loan
+    backend: auto        # compiled rotor step (numba, models/rotor_jit.py) when installed; equal to numpy to 1e-9

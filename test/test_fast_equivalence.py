@@ -122,11 +122,10 @@ def test_fast_guard_and_backend_option(bags):
     assert EKFConfig.from_dict({**d, "backend": "auto"}).backend == "auto"
     with pytest.raises(ConfigError, match="backend"):
         EKFConfig.from_dict({**d, "backend": "fortran"})
-    with pytest.raises(ConfigError, match="backend"):
-        EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "numba"})
-    # auto on a model without a compiled path falls back to the plain path
-    rc = EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "auto"})
-    assert ParameterEKF(rc)._fast is None
+    # the rotor's compiled step is its own (models/rotor_jit.py, test/test_rotor_jit.py), not
+    # this fast path: numba is accepted, and the fast path stays off
+    rc = EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "numba"})
+    assert ParameterEKF(rc)._fast is None and ParameterEKF(rc)._rotor is not None
 
 
 @pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])

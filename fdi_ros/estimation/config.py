@@ -197,9 +197,9 @@ class EKFConfig:
             if not available():
                 raise ConfigError("backend: 'numba' requested but numba is not installed "
                                   "(pip install numba, extra 'fast'); use 'numpy' or 'auto'")
-            if model_kind not in ("linear", "soft"):
+            if model_kind not in ("linear", "soft", "rotor"):
                 raise ConfigError(f"backend: no compiled path for model {model_kind!r} "
-                                  "(only 'linear' and 'soft'); use 'numpy' or 'auto'")
+                                  "(only 'linear', 'soft' and 'rotor'); use 'numpy' or 'auto'")
         return cls(
             theta_min=bounds["theta_min"],
             theta_max=bounds["theta_max"],

@@ -81,8 +81,11 @@ class ParameterEKF:
         self.T = T
         # Fθ (continuous) from the per-sample decay fraction: e^{Fθ T} = 1 − d
         self.Ftheta = np.log1p(-np.asarray(config.theta_decay, float)) / T
-        from .fast import attach  # config.backend: compiled fast path or None (plain)
-        self._fast = attach(self)
+        # config.backend: a compiled path or None (plain); the rotor has its own kernels
+        kernel = getattr(self.model, "ekf_kernel", None)
+        self._rotor = kernel(self) if kernel is not None else None
+        from .fast import attach
+        self._fast = attach(self) if kernel is None else None
         self.reset()
 
     # ---------------------------------------------------------------- lifecycle
@@ -217,6 +220,8 @@ class ParameterEKF:
         Qd is cached per dt: ``Q1·dt`` (euler) or the Van Loan integral of Q1 over the state
         block (van_loan), and ``Q2·dt/T`` for θ (the x–θ coupling of the noise within one
         step is neglected)."""
+        if self._rotor is not None:      # compiled rotor step (config.backend), equal to 1e-9
+            return self._rotor.predict(u, dt)
         x, th = self.z[: self.nx], self.z[self.nx:]
         p = self._p_full(th)
         d = self.model.discretize(dt)
@@ -238,6 +243,8 @@ class ParameterEKF:
             out = self._fast.update(y)
             if out is not None:
                 return out
+        if self._rotor is not None:
+            return self._rotor.update(y)
         c = self.config
         x, th = self.z[: self.nx], self.z[self.nx:]
         p = self._p_full(th)
