@@ -5,7 +5,7 @@ and detector statuses received by an in-process listener, and the end-to-end rat
 diagnosed by the detector per second of wall time from the first to the last diagnosis).
 
     .venv/bin/python bench/rotor_pipeline.py [--bag rotor_bearing_drop] [--rate 1.0] [--runs 2]
-        [--est-arg publish_every:=4 ...] [--det-arg ...]
+        [--est-arg publish_every:=4 ...] [--det-arg ...] [--profile DIR]
 
 A benchmark, not a test (the numbers depend on the machine's load; the script prints the
 1-minute load average with each run). Own ROS domain, LOCALHOST discovery.
@@ -33,6 +33,9 @@ def main(argv=None) -> int:
     ap.add_argument("--replay-arg", action="append", default=[], help="extra -p for the replay")
     ap.add_argument("--watch-estimates", action="store_true",
                     help="also subscribe fdi/estimate (one more subscriber: more load) and report its lag")
+    ap.add_argument("--profile", metavar="DIR",
+                    help="run estimator and detector under cProfile, write DIR/estimator.prof and "
+                         "DIR/detector.prof and print their top functions (slows the nodes)")
     ap.add_argument("--domain", type=int, default=180 + os.getpid() % 40)
     a = ap.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = str(a.domain)
@@ -53,8 +56,14 @@ def main(argv=None) -> int:
     # /diagnostics only unless --watch-estimates: the estimates go to the detector alone
     lis = Listener(estimate_topics=["fdi/estimate"] if a.watch_estimates else [])
     n_sub = 2 if a.watch_estimates else 1
-    est = NodeProcess("estimator", est_args, log_dir=tmp, name="est")
-    det = NodeProcess("detector", det_args, log_dir=tmp, name="det")
+    prof = {}
+    if a.profile:
+        Path(a.profile).mkdir(parents=True, exist_ok=True)
+        prof = {n: str(Path(a.profile).resolve() / f"{n}.prof") for n in ("estimator", "detector")}
+    est = NodeProcess("estimator", est_args, log_dir=tmp, name="est",
+                      python_args=("-m", "cProfile", "-o", prof["estimator"]) if prof else ())
+    det = NodeProcess("detector", det_args, log_dir=tmp, name="det",
+                      python_args=("-m", "cProfile", "-o", prof["detector"]) if prof else ())
     try:
         def ready():
             for p in (est, det):
@@ -122,6 +131,10 @@ def main(argv=None) -> int:
         for p in (est, det):
             p.stop()
         lis.close()
+    for n, f in prof.items():      # written when the node exits (SIGINT: a clean exit)
+        import pstats
+        print(f"===== {n} (cProfile, {f}; tottime)")
+        pstats.Stats(f).sort_stats("tottime").print_stats(25)
     return 0
 
 

@@ -10,6 +10,8 @@
   ros__parameters:
     hardware_id: rotor
     stale_timeout: 1.0
+    raw_cdr: true
+    take_all: true
     faults:
     - unbalance
     - bearing

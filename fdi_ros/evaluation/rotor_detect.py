@@ -29,6 +29,8 @@ import numpy as np
 ROTOR_TEMPLATE = {
     "hardware_id": "rotor",
     "stale_timeout": 1.0,
+    "raw_cdr": True,      # detector node: estimates and statuses as CDR bytes (nodes.cdr)
+    "take_all": True,     # detector node: every queued estimate per executor wake
     "faults": ["unbalance", "bearing"],
     "unbalance": {"rule": "vector", "param": ["theta_c", "theta_s"], "label": "unbalance",
                   "unit": "kg m", "on_count": 3, "off_count": 20, "warn_fraction": 0.8,

@@ -194,35 +194,52 @@ def status_prefix(node) -> str:
 ESTIMATE_STATUS = "estimate"
 
 
+def estimate_pairs(result, epoch_ns: int = 0):
+    """The KeyValues of an estimate as ``[(key, value string)]`` (see module doc); shared by
+    :func:`encode_estimate` and the estimator's raw-CDR path (``nodes.cdr``)."""
+    pairs = []
+    ap = pairs.append
+    for name, m, s in zip(result.names, result.z, result.sigma):
+        ap((name, fnum(m)))
+        ap((name + ".sigma", fnum(s)))
+    outs = result.output_names
+    S = result.S
+    for i, o in enumerate(outs):
+        ap((o + ".innovation", fnum(result.innovation[i])))
+        ap((o + ".innovation_sigma", fnum(math.sqrt(max(float(S[i, i]), 0.0)))))
+    for i, oi in enumerate(outs):
+        for j, oj in enumerate(outs):
+            ap((f"S.{oi}.{oj}", fnum(S[i, j])))
+    ap(("nis", fnum(result.nis)))
+    # filter time (s since the first measurement after the last reset) and that origin's
+    # stamp: the detector decides on this time base, exactly as the offline evaluation
+    ap(("time", fnum(result.t)))
+    ap(("epoch_ns", str(int(epoch_ns))))
+    ap(("reset", "1" if result.reset else "0"))
+    ap(("guard_tripped", "1" if result.guard_tripped else "0"))
+    return pairs
+
+
 def encode_estimate(stamp, result, hardware_id: str, message: str = "", epoch_ns: int = 0):
     """A :class:`~fdi_ros.estimation.ekf.StepResult` as a DiagnosticArray (see module doc)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-    pairs = []
-    for name, m, s in zip(result.names, result.z, result.sigma):
-        pairs.append((name, m))
-        pairs.append((name + ".sigma", s))
-    outs = result.output_names
-    for i, o in enumerate(outs):
-        pairs.append((o + ".innovation", result.innovation[i]))
-        pairs.append((o + ".innovation_sigma", math.sqrt(max(float(result.S[i, i]), 0.0))))
-    for i, oi in enumerate(outs):
-        for j, oj in enumerate(outs):
-            pairs.append((f"S.{oi}.{oj}", result.S[i, j]))
-    pairs.append(("nis", result.nis))
-    # filter time (s since the first measurement after the last reset) and that origin's
-    # stamp: the detector decides on this time base, exactly as the offline evaluation
-    pairs.append(("time", result.t))
-    pairs.append(("epoch_ns", str(int(epoch_ns))))
-    pairs.append(("reset", "1" if result.reset else "0"))
-    pairs.append(("guard_tripped", "1" if result.guard_tripped else "0"))
     st = DiagnosticStatus(level=DiagnosticStatus.OK, name=ESTIMATE_STATUS,
                           hardware_id=hardware_id, message=message or "estimate",
-                          values=key_values(pairs))
+                          values=key_values(estimate_pairs(result, epoch_ns)))
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.status = [st]
     return msg
+
+
+def encode_estimate_cdr(sec: int, nanosec: int, result, hardware_id: str, message: str = "",
+                        epoch_ns: int = 0) -> bytes:
+    """The CDR bytes of :func:`encode_estimate`'s message (``Publisher.publish(bytes)``)."""
+    from .cdr import encode_array
+
+    return encode_array(sec, nanosec, [(0, ESTIMATE_STATUS, message or "estimate", hardware_id,
+                                        estimate_pairs(result, epoch_ns))])
 
 
 def decode_estimate(msg):
@@ -233,7 +250,27 @@ def decode_estimate(msg):
             break
     else:
         return None
-    vals = {kv.key: kv.value for kv in st.values}
+    return decode_estimate_values(stamp_ns(msg.header.stamp), {kv.key: kv.value for kv in st.values})
+
+
+def decode_estimate_cdr(buf):
+    """:func:`decode_estimate` of the CDR bytes of the message; ``False`` if they do not
+    parse (the caller deserialises with rclpy), ``None`` if the array holds no estimate."""
+    from .cdr import parse_array
+
+    arr = parse_array(buf)
+    if arr is None:
+        return False
+    sec, nsec, statuses = arr
+    for st in statuses:
+        name = st[1]
+        if name == ESTIMATE_STATUS or name.endswith(": " + ESTIMATE_STATUS):
+            return decode_estimate_values(sec * 1_000_000_000 + nsec, st[4])
+    return None
+
+
+def decode_estimate_values(st: int, vals: dict):
+    """The decoded estimate of a stamp [ns] and the status's ``{key: value}``."""
     est = {}
     for k, v in vals.items():
         if k.endswith(".sigma"):
@@ -241,7 +278,6 @@ def decode_estimate(msg):
             if base in vals:
                 est[base] = (_f(vals[base]), _f(v))
     nis = _f(vals.get("nis", "nan"))
-    st = stamp_ns(msg.header.stamp)
     t = _f(vals["time"]) if "time" in vals else st / 1e9
     try:
         epoch = int(vals.get("epoch_ns", "0"))

@@ -153,6 +153,7 @@ class RotorAdapter:
                 "publish_states": False,
                 "publish_every": 4,          # = evaluation.rotor_detect.PUBLISH_EVERY
                 "take_all": True,
+                "raw_cdr": True,             # fdi/estimate as CDR bytes (nodes.cdr)
                 "qos_depth": 10000}          # 2.5 s of 2 kHz rotor messages: a CPU stall is
                                              # absorbed instead of overflowing the queue
 

@@ -21,8 +21,10 @@ from __future__ import annotations
 import math
 import sys
 
-from ._common import (StartupError, all_params, decode_estimate, declare, key_values,
-                      level_bytes, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (StartupError, all_params, decode_estimate, decode_estimate_cdr, declare,
+                      fnum, key_values, level_bytes, run_node, stamp_ns, status_prefix,
+                      warn_unapplied_sections)
+from .cdr import encode_array
 
 PROG = "detector"
 
@@ -33,6 +35,13 @@ NODE_PARAMS = {
     "stale_timeout": 1.0,
     "stale_period": 1.0,
     "qos_depth": 1000,
+    # subscribe fdi/estimate raw and publish /diagnostics as CDR bytes written in Python
+    # (nodes.cdr: the same messages without rclpy's per-message conversion; 500 estimates/s
+    # from the rotor); config/rotor_detector.yaml sets it
+    "raw_cdr": False,
+    # per executor wake, take every estimate already queued (one wake per batch instead of
+    # one per message, as the estimator's take_all); config/rotor_detector.yaml sets it
+    "take_all": False,
 }
 _KNOWN_TOP = {"preset", "faults"}
 DEFAULT_PRESET = "detector_ekf_nl"
@@ -97,12 +106,22 @@ def _node_class():
             v = p["qos_depth"]
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
+            for k in ("raw_cdr", "take_all"):
+                if not isinstance(p[k], bool):
+                    raise StartupError(f"parameter '{k}': expected true or false, got {p[k]!r}")
             self.p = p
             self.prefix = status_prefix(self)
             qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
             self.pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
-            self.create_subscription(DiagnosticArray, p["estimate_topic"], self.on_estimate, qos)
+            self._handle = self.on_raw_estimate if p["raw_cdr"] else self.on_estimate
+            self._taking = False
+            self.sub = self.create_subscription(DiagnosticArray, p["estimate_topic"],
+                                                self._on_msg if p["take_all"] else self._handle,
+                                                qos, raw=p["raw_cdr"])
+            self._rules = {}
+            for r in self.det.rules:     # the first rule of each fault, as before
+                self._rules.setdefault(r.fault, r)
             self.last_rx = self.get_clock().now()
             self.last_stamp = None
             self.epoch_ns = None
@@ -119,10 +138,52 @@ def _node_class():
         def _name(self, label):
             return f"{self.prefix}: {label}"
 
+        def _on_msg(self, m):
+            """take_all: this message, then every one already queued (at most qos_depth)."""
+            self._handle(m)
+            if self._taking:
+                return
+            self._taking = True
+            sub = self.sub
+            try:
+                for _ in range(self.p["qos_depth"]):
+                    try:
+                        with sub.handle:
+                            info = sub.handle.take_message(sub.msg_type, sub.raw)
+                    except Exception:  # rclpy internals changed: one message per wake
+                        return
+                    if info is None:
+                        return
+                    self._handle(info[0])
+            finally:
+                self._taking = False
+
+        def on_raw_estimate(self, buf):
+            """raw_cdr: the estimate parsed from its CDR bytes (rclpy's deserialiser if they
+            do not parse), the statuses published as CDR bytes."""
+            dec = decode_estimate_cdr(buf)
+            if dec is False:
+                from rclpy.serialization import deserialize_message
+                msg = deserialize_message(bytes(buf), DiagnosticArray)
+                dec = decode_estimate(msg)
+            if dec is None:
+                return
+            out = self._decide(dec)
+            t_ns = dec[0]
+            sec, nsec = divmod(t_ns, 1_000_000_000)
+            self.pub.publish(encode_array(sec, nsec, [self._status_tuple(s) for s in out]))
+
         def on_estimate(self, msg):
             dec = decode_estimate(msg)
             if dec is None:
                 return
+            out = self._decide(dec)
+            arr = DiagnosticArray()
+            arr.header.stamp = msg.header.stamp
+            arr.status = [self._status(s) for s in out]
+            self.pub.publish(arr)
+
+        def _decide(self, dec):
             t_ns, est, nis, reset, t, epoch_ns = dec
             # a new filter run (its first estimates may be lost while a restarted estimator's
             # publisher matches, so the epoch is the reliable sign) or time going back
@@ -134,15 +195,23 @@ def _node_class():
             self.n += 1
             self.epoch_ns = epoch_ns
             out = self.det.step(t, est, nis)
-            arr = DiagnosticArray()
-            arr.header.stamp = msg.header.stamp
-            arr.status = [self._status(s) for s in out]
             for s in out:
                 self.last[s.fault] = s
-            self.pub.publish(arr)
+            return out
 
         def _status(self, s, level=None, message=None):
-            rule = next(r for r in self.det.rules if r.fault == s.fault)
+            lv, name, message, hw, pairs = self._status_fields(s, level, message)
+            return DiagnosticStatus(level=level_bytes(lv), name=name, hardware_id=hw,
+                                    message=message, values=key_values(pairs))
+
+        def _status_tuple(self, s):
+            """The status as ``nodes.cdr.encode_array`` takes it (values as strings)."""
+            lv, name, message, hw, pairs = self._status_fields(s)
+            return (int(lv), name, message, hw,
+                    [(k, v if isinstance(v, str) else fnum(v)) for k, v in pairs])
+
+        def _status_fields(self, s, level=None, message=None):
+            rule = self._rules[s.fault]
             lv = s.level if level is None else level
             bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
             onset = math.nan if s.onset is None else (self.epoch_ns or 0) / 1e9 + s.onset
@@ -150,10 +219,8 @@ def _node_class():
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),
                      ("level", str(lv)), ("onset", onset),
                      ("param", s.param), ("rule", rule.rule)]
-            return DiagnosticStatus(level=level_bytes(lv), name=self._name(s.label),
-                                    hardware_id=self.p["hardware_id"],
-                                    message=s.message if message is None else message,
-                                    values=key_values(pairs))
+            return (lv, self._name(s.label), s.message if message is None else message,
+                    self.p["hardware_id"], pairs)
 
         def on_timer(self):
             from ..detection.detector import STALE, FaultStatus

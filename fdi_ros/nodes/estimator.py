@@ -29,8 +29,8 @@ import sys
 import time
 from collections import deque
 
-from ._common import (StartupError, all_params, declare, encode_estimate, key_values,
-                      run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (StartupError, all_params, declare, encode_estimate, encode_estimate_cdr,
+                      key_values, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
 
 PROG = "estimator"
 
@@ -55,6 +55,9 @@ NODE_PARAMS = {
     # per executor wake, take every message already queued on both subscriptions (one wake
     # per batch instead of one per message); the rotor adapter defaults to true
     "take_all": False,
+    # publish fdi/estimate as CDR bytes written in Python (nodes.cdr; the same message,
+    # without building KeyValue objects and rclpy's conversion); the rotor adapter: true
+    "raw_cdr": False,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -162,8 +165,9 @@ def _node_class():
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                     raise StartupError(f"parameter '{k}': expected an integer >= 1, got {v!r}")
-            if not isinstance(p["take_all"], bool):
-                raise StartupError(f"parameter 'take_all': expected true or false, got {p['take_all']!r}")
+            for k in ("take_all", "raw_cdr"):
+                if not isinstance(p[k], bool):
+                    raise StartupError(f"parameter '{k}': expected true or false, got {p[k]!r}")
             for k in ("pairing_timeout", "time_jump_threshold", "diagnostics_period"):
                 v = p[k]
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
@@ -449,8 +453,12 @@ def _node_class():
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
-            self.pub.publish(encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
-                                             epoch_ns=self.epoch_ns))
+            if self.p["raw_cdr"]:
+                self.pub.publish(encode_estimate_cdr(int(stamp.sec), int(stamp.nanosec), r,
+                                                     self.p["hardware_id"], epoch_ns=self.epoch_ns))
+            else:
+                self.pub.publish(encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
+                                                 epoch_ns=self.epoch_ns))
 
         # ------------------------------------------------------------ diagnostics
         def publish_status(self):

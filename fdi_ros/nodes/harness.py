@@ -39,7 +39,7 @@ def write_params_file(path, sections: dict) -> Path:
 class NodeProcess:
     """One node as a subprocess (``fdi <node> --ros-args …``), output to a log file."""
 
-    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None):
+    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None, python_args=()):
         self.node = node
         self.name = name or node
         env = dict(os.environ if env is None else env)
@@ -47,7 +47,8 @@ class NodeProcess:
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
         self.log_path = Path(log_dir or ".") / f"{self.name}.{os.getpid()}.{id(self)}.log"
         self._log = open(self.log_path, "w+")
-        cmd = [sys.executable, "-m", "fdi_ros.cli", node]
+        # python_args: interpreter options before ``-m fdi_ros.cli``, e.g. ``-m cProfile -o F``
+        cmd = [sys.executable, *python_args, "-m", "fdi_ros.cli", node]
         ros_args = list(ros_args)
         if ros_args:
             cmd += ["--ros-args"] + ros_args
