@@ -26,8 +26,12 @@ start and through a looped replay at a high rate until one hour of bag time has 
 processed (a 60 s bag looped 60 times at 10x, ``FDI_BENCH_MEMORY_RATE``; each loop jumps
 back, which resets the filter as a looped bag does; samples dropped by an overloaded machine
 are made up by more loops, up to a wall-time limit): RSS at start (before the first sample),
-after the first loop, at a quarter, at the end, growth. The listeners keep only
-(arrival, stamp, name) per message, not the messages.
+after the first loop, at a quarter, at the end, growth. Every hop uses the nodes' default
+QoS depth (1,000; ``FDI_BENCH_MEMORY_QOS_DEPTH``) and the replay flow control
+``max_unacked:=500`` (``FDI_BENCH_MEMORY_MAX_UNACKED``, 0 = off): a DDS writer keeps the memory
+of its largest backlog of unacknowledged samples (bounded by the depth), so the earlier depth
+of 20,000 without flow control let every load spike raise the replay's and the estimator's
+RSS for good. The listeners keep only (arrival, stamp, name) per message, not the messages.
 """
 from __future__ import annotations
 
@@ -357,7 +361,10 @@ def run_memory(tmp: str, quick: bool) -> dict:
     bag = Path(tmp) / "seg"
     n = continuous_bag(bag, seg)
     seg_ns = int(round(seg * 1e9)) + 1
-    pfile = _node_params(tmp, qos_depth=20000)
+    # QoS depth of every hop and the replay's flow control (see below and docs/PERFORMANCE.md)
+    depth = int(os.environ.get("FDI_BENCH_MEMORY_QOS_DEPTH", "1000"))
+    max_unacked = int(os.environ.get("FDI_BENCH_MEMORY_MAX_UNACKED", "500"))
+    pfile = _node_params(tmp, qos_depth=depth)
     lis = _CompactListener()
     procs = {k: NodeProcess(k, ["--params-file", str(pfile)], log_dir=tmp, name=k)
              for k in ("estimator", "detector")}
@@ -372,7 +379,8 @@ def run_memory(tmp: str, quick: bool) -> dict:
         mark = len(lis.diag)
         rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "loop:=true",
                                     "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0",
-                                    "-p", "qos_depth:=20000"], log_dir=tmp)
+                                    "-p", f"qos_depth:={depth}", "-p", f"max_unacked:={max_unacked}"],
+                         log_dir=tmp)
         allp = dict(procs, replay=rp)
         t0 = time.monotonic()
         samples.append((0.0, {k: rss_mb(p.proc.pid) for k, p in allp.items()}, 0))
@@ -392,6 +400,13 @@ def run_memory(tmp: str, quick: bool) -> dict:
         wall = time.monotonic() - t0
         rp.stop()
         load1 = loadavg()
+        # the replay's flow-control figures (its latest end-of-loop line) and the estimator's
+        # own counters (latest status): losses show as gaps / missing samples / resets
+        loop_lines = [ln for ln in rp.output().splitlines() if "loop " in ln and " done" in ln]
+        replay_acks = loop_lines[-1].split("restarting", 1)[-1].lstrip("; ") if loop_lines else ""
+        with lis.lock:
+            est_counts = {k: lis.est.get("estimator", {}).get(k) for k in
+                          ("measurements", "processed", "time_jump_resets", "gaps", "missing_samples")}
     finally:
         for p in procs.values():
             p.stop()
@@ -414,6 +429,8 @@ def run_memory(tmp: str, quick: bool) -> dict:
     return {"name": "pipeline_memory", "bag_seconds_processed": done * 0.01,
             "bag_seconds_target": total, "samples_diagnosed": done, "samples_target": need,
             "rate_x": rate, "segment_s": seg, "loops": loops, "wall_s": wall, "nodes": nodes,
+            "qos_depth": depth, "replay_max_unacked": max_unacked, "replay_acks": replay_acks,
+            "estimator_counts": est_counts,
             "rss_samples": len(samples), "loadavg_start": load0, "loadavg_end": load1,
             "max_growth_mb": max(v["growth_mb"] for v in nodes.values()),
             "max_growth_mb_after_first_loop": max(v["growth_mb_after_first_loop"] for v in nodes.values())}
@@ -520,7 +537,10 @@ def print_result(r: dict) -> None:
     elif n == "pipeline_memory":
         print(f"{n:<16} {r['bag_seconds_processed']:.0f} of {r['bag_seconds_target']:.0f} s bag time "
               f"({r['samples_diagnosed']}/{r['samples_target']} samples) at {r['rate_x']:g}x in "
-              f"{r['wall_s']:.0f} s; load {r['loadavg_start']} -> {r['loadavg_end']}")
+              f"{r['wall_s']:.0f} s; load {r['loadavg_start']} -> {r['loadavg_end']}; QoS depth "
+              f"{r.get('qos_depth')}, replay max_unacked {r.get('replay_max_unacked')}")
+        print(f"{n:<16} replay flow control: {r.get('replay_acks') or '-'}; estimator counters "
+              f"{r.get('estimator_counts')}")
         for k, v in r["nodes"].items():
             print(f"{n:<16} {k:<9} RSS start {v['rss_mb_start']:.1f} MB, after loop 1 "
                   f"{v['rss_mb_after_first_loop']:.1f}, quarter {v['rss_mb_quarter']:.1f}, end "

@@ -6,9 +6,21 @@ leading ``/`` stripped) so ``-r __ns:=/left_arm`` moves everything into a namesp
 Optional ``/clock`` (``rosgraph_msgs/Clock``) from bag time drives ``use_sim_time`` nodes.
 Parameters: ``bag``, ``rate``, ``start_offset``, ``loop``, ``topics``, ``publish_clock``,
 ``qos_depth``, ``wait_for_subscribers``/``wait_topics``/``wait_timeout`` (hold the first
-message until the consumers are matched), ``progress_period``. Exits 0 at the end of the
-bag (unless looping); a missing/corrupt bag or an unpublishable type is a one-line error
-and exit code 2.
+message until the consumers are matched), ``progress_period``, ``max_unacked``/``ack_timeout``
+(flow control, below). Exits 0 at the end of the bag (unless looping); a missing/corrupt bag
+or an unpublishable type is a one-line error and exit code 2.
+
+Flow control (``max_unacked`` > 0, off by default): after every ``max_unacked`` messages the
+replay waits until its reliable subscribers have acknowledged everything published (at most
+``ack_timeout`` seconds per publisher, then it carries on), and a wait that made it late
+shifts the schedule instead of a catch-up burst. Without it a replay faster than its
+consumers leaves up to ``qos_depth`` unacknowledged samples per topic in its DDS writer, and
+the memory of that backlog stays allocated after it drains (measured ≈ 2.7 kB per
+JointState sample: a 15 s stall of the estimator at 2,000 messages/s cost the replay +81 MB
+of RSS for good; with ``max_unacked:=500`` +0.5 MB, docs/PERFORMANCE.md). The replay's
+writers use a 20 ms heartbeat (a Fast DDS profile written at start unless
+``FASTRTPS_DEFAULT_PROFILES_FILE`` is set) so that acknowledgements come within
+milliseconds, not Fast DDS's default 3 s.
 """
 from __future__ import annotations
 
@@ -67,6 +79,8 @@ class Replay:
         wait_topics = declare(node, "wait_topics", ["actuator/joint_states", "actuator/speed_command"])
         self.wait_timeout = declare(node, "wait_timeout", 30.0)
         self.progress_period = declare(node, "progress_period", 1.0)
+        self.max_unacked = declare(node, "max_unacked", 0)
+        self.ack_timeout = declare(node, "ack_timeout", 5.0)
         self._check_params(depth)
         if isinstance(topics, str):
             topics = [topics]
@@ -113,6 +127,8 @@ class Replay:
             self.clock_pub = node.create_publisher(Clock, "/clock", QoSProfile(depth=10))
         self.wait_topics = [t.lstrip("/") for t in wait_topics if t and t.lstrip("/") in self.pubs]
         self.total = sum(c.msgcount for c in self.conns)
+        self.ack_waits = self.ack_timeouts = 0
+        self.ack_wait_s = self.ack_wait_max = 0.0
 
     def _check_params(self, depth):
         def num(name, v, lo, strict=True):
@@ -124,10 +140,12 @@ class Replay:
         self.start_offset = num("start_offset", self.start_offset, 0.0, strict=False)
         self.wait_timeout = num("wait_timeout", self.wait_timeout, 0.0)
         self.progress_period = num("progress_period", self.progress_period, 0.0, strict=False)
+        self.ack_timeout = num("ack_timeout", self.ack_timeout, 0.0)
         for name, v in (("loop", self.loop), ("publish_clock", self.publish_clock)):
             if not isinstance(v, bool):
                 raise StartupError(f"parameter '{name}': must be true or false, got {v!r}")
-        for name, v in (("qos_depth", depth), ("wait_for_subscribers", self.wait_n)):
+        for name, v in (("qos_depth", depth), ("wait_for_subscribers", self.wait_n),
+                        ("max_unacked", self.max_unacked)):
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "qos_depth" else 0):
                 raise StartupError(f"parameter '{name}': must be an integer >= "
                                    f"{1 if name == 'qos_depth' else 0}, got {v!r}")
@@ -168,6 +186,34 @@ class Replay:
             time.sleep(0.01)
         return False
 
+    def _wait_acked(self) -> bool:
+        """``max_unacked``: wait until every reliable subscriber has acknowledged all that was
+        published (at most ``ack_timeout`` per publisher). Bounds the samples each publisher
+        holds for slow subscribers, hence its memory (DDS keeps an unacknowledged sample,
+        up to ``qos_depth`` of them, and the memory of that backlog stays allocated after
+        it drains). False when shutting down."""
+        from rclpy.duration import Duration
+
+        t0 = time.monotonic()
+        for p in self.pubs.values():
+            if not self._ok():
+                return False
+            if p.get_subscription_count() == 0:
+                continue
+            if not p.wait_for_all_acked(Duration(nanoseconds=int(self.ack_timeout * 1e9))):
+                self.ack_timeouts += 1
+        dt = time.monotonic() - t0
+        self.ack_waits += 1
+        self.ack_wait_s += dt
+        self.ack_wait_max = max(self.ack_wait_max, dt)
+        return self._ok()
+
+    def _ack_summary(self) -> str:
+        if not self.max_unacked:
+            return ""
+        return (f"; {self.ack_waits} waits for acknowledgement ({self.ack_wait_s:.3f} s in "
+                f"total, longest {self.ack_wait_max:.3f} s, {self.ack_timeouts} timed out)")
+
     def run(self) -> int:
         from rosgraph_msgs.msg import Clock
         from ._common import ns_stamp
@@ -181,6 +227,7 @@ class Replay:
                  f"{' in a loop' if self.loop else ''}")
         it = 0
         sent = 0
+        unacked = 0
         t_run0 = time.monotonic()
         while self._ok():
             it += 1
@@ -199,6 +246,16 @@ class Replay:
                         self.clock_pub.publish(Clock(clock=ns_stamp(t_ns)))
                     self.pubs[conn.topic.lstrip("/")].publish(bytes(raw))
                     sent += 1
+                    unacked += 1
+                    if self.max_unacked and unacked >= self.max_unacked:
+                        unacked = 0
+                        if not self._wait_acked():
+                            return 0
+                        # a wait only shifts the schedule when it made the replay late: the
+                        # next message goes out now, not in a burst catching up the wait
+                        late = time.monotonic() - (wall0 + (t_ns - first_ns) / 1e9 / self.rate)
+                        if late > 0:
+                            wall0 += late
                     now = time.monotonic()
                     if self.progress_period > 0 and now - last_progress >= self.progress_period:
                         last_progress = now
@@ -213,7 +270,7 @@ class Replay:
                 return 2
             if not self.loop:
                 break
-            log.info(f"loop {it} done, restarting")
+            log.info(f"loop {it} done, restarting{self._ack_summary()}")
         elapsed = time.monotonic() - t_run0
         from rclpy.duration import Duration
         for name, p in list(self.pubs.items()) + ([("/clock", self.clock_pub)] if self.clock_pub else []):
@@ -226,12 +283,59 @@ class Replay:
                 pass
             log.debug(f"{name}: acknowledged in {time.monotonic() - t_ack:.3f} s")
         log.info(f"replay finished: {sent} messages in {elapsed:.3f} s "
-                 f"({duration / elapsed if elapsed > 0 else float('inf'):.1f}x real time)")
+                 f"({duration / elapsed if elapsed > 0 else float('inf'):.1f}x real time)"
+                 f"{self._ack_summary()}")
         return 0
 
 
+#: Fast DDS profile for the replay's own writers: a heartbeat every 20 ms instead of Fast
+#: DDS's 3 s, so that subscribers acknowledge within milliseconds and ``max_unacked`` waits
+#: are short (with the default period each wait lasted up to 2.8 s). Only writer timing;
+#: rmw applies the ROS QoS (depth, reliability, ...) on top as usual.
+_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <publisher profile_name="fdi_replay_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>20000000</nanosec></heartbeatPeriod>
+    </times>
+  </publisher>
+</profiles>
+"""
+
+
+def _fastdds_profile():
+    """Write ``_FASTDDS_PROFILE`` to a temporary file and point Fast DDS at it, unless the
+    user gave a profile file or another RMW. Returns the path to remove at exit, or None."""
+    import os
+    import tempfile
+
+    rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if not rmw.startswith("rmw_fastrtps") or os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") \
+            or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return None
+    try:
+        fd, path = tempfile.mkstemp(prefix="fdi_replay_fastdds_", suffix=".xml")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(_FASTDDS_PROFILE)
+    except OSError:
+        return None
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    return path
+
+
 def main(args=None) -> int:
-    return run_node(PROG, args, Replay, spin=False)
+    import os
+
+    prof = _fastdds_profile()
+    try:
+        return run_node(PROG, args, Replay, spin=False)
+    finally:
+        if prof:
+            os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+            try:
+                os.unlink(prof)
+            except OSError:
+                pass
 
 
 if __name__ == "__main__":
