@@ -8,7 +8,8 @@ diagnosed by the detector per second of wall time from the first to the last dia
         [--est-arg publish_every:=4 ...] [--det-arg ...] [--profile DIR]
 
 A benchmark, not a test (the numbers depend on the machine's load; the script prints the
-1-minute load average with each run). Own ROS domain, LOCALHOST discovery.
+1-minute load average with each run, and the CPU seconds the estimator, the detector and the
+replay used for the run, which depend much less on the load). Own ROS domain, LOCALHOST discovery.
 """
 from __future__ import annotations
 
@@ -21,6 +22,21 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _proc_cpu(pid: int) -> float:
+    """user + system CPU seconds of a running process (/proc/<pid>/stat), nan if unreadable."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def _children_cpu() -> float:
+    import resource
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main(argv=None) -> int:
@@ -80,12 +96,15 @@ def main(argv=None) -> int:
                 v0 = status_values(st0[-1][2]) if st0 else {}
                 mark = len(lis.diagnostics)
                 mark_e = len(lis.estimates.get("fdi/estimate", []))
+                cpu0 = {n: _proc_cpu(p.proc.pid) for n, p in (("est", est), ("det", det))}
+                ch0 = _children_cpu()
                 rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p",
                                             f"topics:={topics}", "-p", "wait_for_subscribers:=1",
                                             "-p", f"wait_topics:={topics}", "-p", "progress_period:=0.0",
                                             *[x for r in a.replay_arg for x in ("-p", r)]],
                                  log_dir=tmp, name=f"replay_{rate}_{run}")
                 rp.wait(120)
+                cpu_rp = _children_cpu() - ch0
                 # the replay's own log stamps (system time) of its first and last publication
                 out = rp.output()
                 wall_to_mono = time.time() - time.monotonic()
@@ -112,6 +131,7 @@ def main(argv=None) -> int:
                 span = times[-1] - times[0] if len(times) > 1 else float("nan")
                 time.sleep(0.6)   # one more estimator status
                 v1 = status_values(lis.statuses("estimator: filter")[-1][2])
+                cpu = {n: _proc_cpu(p.proc.pid) - cpu0[n] for n, p in (("est", est), ("det", det))}
                 d = {k: int(v1[k]) - int(v0.get(k, 0)) for k in ("processed", "missing_samples", "gaps")}
                 print(f"rate {rate}x run {run}: bag {n_bag} samples ({n_bag / (1.0 / rate):.0f}/s "
                       f"offered); estimator processed {d['processed']}, missing {d['missing_samples']} "
@@ -125,7 +145,8 @@ def main(argv=None) -> int:
                          if a.watch_estimates else "") +
                       f"first ERROR (s from the first diagnosed stamp) "
                       f"{ {f: round((v - t0_ns) / 1e9, 4) for f, v in first_err.items()} }; "
-                      f"load {os.getloadavg()[0]:.2f}",
+                      f"CPU s (user+sys) estimator {cpu['est']:.2f}, detector {cpu['det']:.2f}, "
+                      f"replay {cpu_rp:.2f}; load {os.getloadavg()[0]:.2f}",
                       flush=True)
     finally:
         for p in (est, det):

@@ -17,6 +17,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 #: parameters every rclpy node has; never handed to the core configuration classes
@@ -194,22 +195,43 @@ def status_prefix(node) -> str:
 ESTIMATE_STATUS = "estimate"
 
 
+_EST_KEYS: dict = {}
+
+
+def _estimate_keys(names, outs):
+    """The fixed keys of an estimate with these state/parameter and output names (cached)."""
+    k = (tuple(names), tuple(outs))
+    keys = _EST_KEYS.get(k)
+    if keys is None:
+        keys = ([(n, n + ".sigma") for n in k[0]],
+                [(o + ".innovation", o + ".innovation_sigma") for o in k[1]],
+                [f"S.{oi}.{oj}" for oi in k[1] for oj in k[1]])
+        if len(_EST_KEYS) > 64:
+            _EST_KEYS.clear()
+        _EST_KEYS[k] = keys
+    return keys
+
+
 def estimate_pairs(result, epoch_ns: int = 0):
     """The KeyValues of an estimate as ``[(key, value string)]`` (see module doc); shared by
-    :func:`encode_estimate` and the estimator's raw-CDR path (``nodes.cdr``)."""
+    :func:`encode_estimate` and the estimator's raw-CDR path (``nodes.cdr``). Values are
+    ``repr`` of Python floats (``fnum``; the arrays via ``tolist``, the same floats)."""
+    mean_keys, inn_keys, s_keys = _estimate_keys(result.names, result.output_names)
     pairs = []
     ap = pairs.append
-    for name, m, s in zip(result.names, result.z, result.sigma):
-        ap((name, fnum(m)))
-        ap((name + ".sigma", fnum(s)))
-    outs = result.output_names
-    S = result.S
-    for i, o in enumerate(outs):
-        ap((o + ".innovation", fnum(result.innovation[i])))
-        ap((o + ".innovation_sigma", fnum(math.sqrt(max(float(S[i, i]), 0.0)))))
-    for i, oi in enumerate(outs):
-        for j, oj in enumerate(outs):
-            ap((f"S.{oi}.{oj}", fnum(S[i, j])))
+    for (kn, ks), m, s in zip(mean_keys, np.asarray(result.z, float).tolist(),
+                              np.asarray(result.sigma, float).tolist()):
+        ap((kn, repr(m)))
+        ap((ks, repr(s)))
+    S = np.asarray(result.S, float)
+    Sl = S.ravel().tolist()
+    inn = np.asarray(result.innovation, float).tolist()
+    ny = len(inn_keys)
+    for i, (ki, ks) in enumerate(inn_keys):
+        ap((ki, repr(inn[i])))
+        ap((ks, repr(math.sqrt(max(Sl[i * ny + i], 0.0)))))
+    for k, v in zip(s_keys, Sl):
+        ap((k, repr(v)))
     ap(("nis", fnum(result.nis)))
     # filter time (s since the first measurement after the last reset) and that origin's
     # stamp: the detector decides on this time base, exactly as the offline evaluation

@@ -23,63 +23,52 @@ import struct
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _HEAD = b"\x00\x01\x00\x00"          # CDR_LE encapsulation, options 0
-_PAD = (b"", b"\x00\x00\x00", b"\x00\x00", b"\x00")   # by offset % 4
 _pack = _U32.pack
 
-#: CDR bytes of a string (length, bytes, NUL), without the alignment before it; memoised
-#: for the keys and names (a bounded cache: values are not memoised)
-_STR_CACHE: dict = {}
+#: NUL + padding after a string of k bytes so that the next uint32 is aligned, by k % 4
+#: (the string's own length field starts aligned: 4 + k + 1 + pad ≡ 0 mod 4)
+_TAIL = (b"\x00\x00\x00\x00", b"\x00\x00\x00", b"\x00\x00", b"\x00")
+_KEY_CACHE: dict = {}
 
 
-def cdr_string(s: str) -> bytes:
-    b = _STR_CACHE.get(s)
+def _key(s: str) -> bytes:
+    """CDR string of ``s`` padded to a multiple of 4 (it starts aligned), memoised."""
+    b = _KEY_CACHE.get(s)
     if b is None:
         e = s.encode()
-        b = _pack(len(e) + 1) + e + b"\x00"
-        if len(_STR_CACHE) < 4096:
-            _STR_CACHE[s] = b
+        b = _pack(len(e) + 1) + e + _TAIL[len(e) % 4]
+        if len(_KEY_CACHE) < 4096:
+            _KEY_CACHE[s] = b
     return b
 
 
 def encode_array(sec: int, nanosec: int, statuses, frame_id: str = "") -> bytes:
     """CDR bytes of a ``DiagnosticArray`` stamped ``sec``/``nanosec`` with ``statuses`` =
-    ``[(level int 0–255, name, message, hardware_id, [(key, value str), ...]), ...]``."""
-    parts = [_HEAD, _STAMP.pack(sec, nanosec)]
-    s = cdr_string(frame_id)
-    parts.append(s)
-    o = 8 + len(s)                     # offset in the payload (after the 4-byte header)
-    parts.append(_PAD[o % 4])
-    o += (-o) % 4
-    parts.append(_pack(len(statuses)))
-    o += 4
-    ap = parts.append
+    ``[(level int 0–255, name, message, hardware_id, [(key, value str), ...]), ...]``.
+
+    Every string followed by a 4-aligned field is written padded (:func:`_key`, ``_TAIL``),
+    so each starts aligned; the last value of a status is not (the next status starts with
+    its level octet, which takes the bytes right after it): ``r`` is the offset modulo 4
+    there, and the level octet is followed by the padding to the name's length field."""
+    parts = [_HEAD, _STAMP.pack(sec, nanosec), _key(frame_id), _pack(len(statuses))]
+    ext = parts.extend
+    r = 0
     for level, name, message, hw, values in statuses:
-        ap(bytes((level,)))
-        o += 1
-        for txt in (name, message, hw):
-            ap(_PAD[o % 4])
-            o += (-o) % 4
-            b = cdr_string(txt)
-            ap(b)
-            o += len(b)
-        ap(_PAD[o % 4])
-        o += (-o) % 4
-        ap(_pack(len(values)))
-        o += 4
-        for k, v in values:
-            ap(_PAD[o % 4])
-            o += (-o) % 4
-            b = cdr_string(k)
-            ap(b)
-            o += len(b)
-            ap(_PAD[o % 4])
-            o += (-o) % 4
+        ext((_LEVEL[r][level], _key(name), _key(message), _key(hw), _pack(len(values))))
+        r = 0
+        if values:
+            for k, v in values[:-1]:
+                e = v.encode()
+                ext((_key(k), _pack(len(e) + 1), e, _TAIL[len(e) % 4]))
+            k, v = values[-1]
             e = v.encode()
-            ap(_pack(len(e) + 1))
-            ap(e)
-            ap(b"\x00")
-            o += len(e) + 5
+            ext((_key(k), _pack(len(e) + 1), e, b"\x00"))
+            r = (len(e) + 1) % 4
     return b"".join(parts)
+
+
+#: the level octet at offset ≡ r (mod 4) and the padding after it, by r and level
+_LEVEL = tuple(tuple(bytes((i,)) + b"\x00" * ((-(r + 1)) % 4) for i in range(256)) for r in range(4))
 
 
 def parse_array(buf):
@@ -93,36 +82,42 @@ def parse_array(buf):
             return None
         unpack = _U32.unpack_from
         sec, nsec = _STAMP.unpack_from(b, 4)
-        o = 12
-
-        def string(o):
-            o += (-(o - 4)) % 4
-            n, = unpack(b, o)
-            o += 4
-            if n == 0 or o + n > n_b:
-                raise ValueError("bad string")
-            return b[o:o + n - 1].decode(), o + n
-
-        _, o = string(o)                        # frame_id
-        o += (-(o - 4)) % 4
+        # offsets o are absolute; alignment is relative to the payload (o − 4), 4 ≡ 0 mod 4
+        n, = unpack(b, 12)                      # frame_id
+        if n == 0:
+            return None
+        o = 16 + n
+        o += -o % 4
         count, = unpack(b, o)
         o += 4
         out = []
         for _ in range(count):
             level = b[o]
             o += 1
-            name, o = string(o)
-            message, o = string(o)
-            hw, o = string(o)
-            o += (-(o - 4)) % 4
+            strs = []
+            for _ in range(3):                  # name, message, hardware_id
+                o += -o % 4
+                n, = unpack(b, o)
+                if n == 0:
+                    return None
+                strs.append(b[o + 4:o + 3 + n].decode())
+                o += 4 + n
+            o += -o % 4
             nv, = unpack(b, o)
             o += 4
             vals = {}
             for _ in range(nv):
-                k, o = string(o)
-                v, o = string(o)
-                vals[k] = v
-            out.append((level, name, message, hw, vals))
+                o += -o % 4
+                n, = unpack(b, o)
+                k0 = o + 4
+                o = k0 + n
+                o += -o % 4
+                m, = unpack(b, o)
+                if n == 0 or m == 0:
+                    return None
+                vals[b[k0:k0 + n - 1].decode()] = b[o + 4:o + 3 + m].decode()
+                o += 4 + m
+            out.append((level, strs[0], strs[1], strs[2], vals))
         if o > n_b:
             return None
     except (struct.error, UnicodeDecodeError, ValueError, IndexError):
