@@ -1,9 +1,12 @@
 """Probe: does the embedded model's missing anti-windup set the current-fault threshold?
 
-The soft model the EKF-NL embeds integrates i2 = ∫e also while the current is saturated;
-the complex plant (sets 3, 4) freezes it (anti-windup). After a large reference step into
-the limit the filter explains the plant's un-wound integrator with a current bias f_a,
-which is what drives the fault-free f_a/σ maxima that calibration turns into C.
+Written when the soft model integrated i2 = ∫e also while the current was saturated, while
+the complex plant (sets 3, 4) freezes it (anti-windup): after a large reference step into
+the limit the filter explained the plant's un-wound integrator with a current bias f_a,
+which drove the fault-free f_a/σ maxima that calibration turns into C. Its finding (README,
+"Results") led to the shipped soft model's smooth anti-windup (``ActuatorParams.antiwindup``,
+in plant and filter); the probe's embedded variant overrides ``f`` completely, so without
+``--antiwindup`` it is still the old integrator, now against the anti-windup set-2 plant.
 
 This script embeds a variant of the soft model in the shipped EKF-NL tuning: optionally a
 smooth anti-windup (di2 = e·(1 − g), g = logistic((|i_ref| − imax)/0.5 A) ·

@@ -1,10 +1,10 @@
 # Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it).
 # estimator: ekf_l
 # rules: detector_rules
-# runs: 80 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, 10 variants per set)
+# runs: 400 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, seeds 2000..2009, 40 variants per set and family)
 # margin: 0.1
-# max statistic: {'actuator_current': 1.6531, 'position_sensor': 1.9094}
-# worst run: {'actuator_current': 'set3_cal4_nofault', 'position_sensor': 'set3_nofault'}
+# max statistic: {'actuator_current': 11.5827, 'position_sensor': 4.7714}
+# worst run: {'actuator_current': 'set4_cal1013_nofault', 'position_sensor': 'set4_cal2002_nofault'}
 /**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
@@ -20,7 +20,7 @@
       on_count: 3
       off_count: 3
       warn_fraction: 0.8
-      C: 1.8184
+      C: 12.741
       direction: 1
       hold: 3
       nis_gate: 20.0
@@ -33,7 +33,7 @@
       on_count: 2
       off_count: 2
       warn_fraction: 0.8
-      C: 2.1003
+      C: 5.2485
       direction: 0
       hold: 3
       nis_gate: 40.0

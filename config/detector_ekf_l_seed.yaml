@@ -1,7 +1,7 @@
 # Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it).
 # estimator: ekf_l_seed
 # rules: threshold
-# runs: 40 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, 0 variants per set)
+# runs: 40 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, 0 variants per set and family)
 # margin: 0.1
 # max statistic: {'actuator_current': 0.7386, 'position_sensor': 0.1979}
 # worst run: {'actuator_current': 'set4_nofault', 'position_sensor': 'set3_nofault'}

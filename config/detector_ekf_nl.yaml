@@ -1,10 +1,10 @@
 # Detector thresholds written by 'fdi calibrate' (do not edit by hand; re-run it).
 # estimator: ekf_nl
 # rules: detector_rules
-# runs: 80 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, 10 variants per set)
+# runs: 400 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, seeds 2000..2009, 40 variants per set and family)
 # margin: 0.1
-# max statistic: {'actuator_current': 1.5389, 'position_sensor': 1.8614}
-# worst run: {'actuator_current': 'set1_nofault', 'position_sensor': 'set4_cal4_nofault'}
+# max statistic: {'actuator_current': 1.9165, 'position_sensor': 2.1046}
+# worst run: {'actuator_current': 'set4_cal2024_nofault', 'position_sensor': 'set4_cal1024_nofault'}
 /**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
@@ -20,9 +20,12 @@
       on_count: 3
       off_count: 3
       warn_fraction: 0.8
-      C: 1.6928
+      C: 2.1081
       direction: 1
       hold: 3
+      step_gate_param: n_f
+      step_gate: 20.0
+      step_hold: 5
       nis_gate: 20.0
       warmup: 0.1
     position_sensor:
@@ -33,7 +36,7 @@
       on_count: 2
       off_count: 2
       warn_fraction: 0.8
-      C: 2.0476
+      C: 2.315
       direction: 0
       hold: 3
       nis_gate: 40.0

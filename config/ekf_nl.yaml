@@ -4,9 +4,11 @@
 #  - The speed-demand noise v_d (sigma 1 rad/s, held over each sample) enters through the
 #    exact zero-order-hold input map Gamma: input_noise_std = 1.0 (instead of a guessed Q1 on n_f).
 #  - Q1 only for what the soft model gets wrong against the complex plant: motor torque
-#    (stiction/Coulomb/hard current limit, ~0.05 N.m / Jm -> 400 (rad/s)^2/s on n_m) and load
+#    (Coulomb/stiction differences ~0.025 N.m / Jm -> 100 (rad/s)^2/s on n_m) and load
 #    torque (stiction, backlash, unknown load -> 100 on n_l); the integrator i2, the filter n_f
-#    and the kinematic positions are exact (1e-6).
+#    and the kinematic positions are exact (1e-6). n_m: 100, not 400 (a 0.05 N.m stiction
+#    bound): with the anti-windup model both calibrate without false alarms, and 100 gives
+#    the position-sensor threshold C = 2.3 instead of 3.7 (README, "Tuning", measured).
 #  - P0: the plant starts at rest with known states (small), f_a prior sigma 0.1 A, f_s 1 mrad.
 #  - Q2 keeps the seed's pseudonoise rule (1 sigma/step = 0.2 x fault size); decay as the seed.
 /**/estimator:
@@ -14,7 +16,7 @@
     preset: ekf_nl
     model: soft
     estimate: [f_a, f_s]
-    Q1: [1.0e-6, 1.0e-6, 400.0, 100.0, 1.0e-6, 1.0e-6]
+    Q1: [1.0e-6, 1.0e-6, 100.0, 100.0, 1.0e-6, 1.0e-6]
     Q2: [0.16, 2.5e-5]
     R: [0.09, 4.2e-6]
     P0: [1.0e-6, 1.0e-6, 1.0e-2, 1.0e-2, 1.0e-8, 1.0e-8, 1.0e-2, 1.0e-6]

@@ -52,6 +52,40 @@ def test_cusum_accumulates_small_persistent_shift():
     assert first == 2 + 6  # 0.5 per sample above the drift: 3.0 reached after 6 samples, exceeded at 7th
 
 
+def test_one_sided_cusum_ignores_the_other_sign():
+    up = FaultRule.from_dict("actuator_current", {"rule": "cusum", "k": 0.5, "h": 3.0,
+                                                  "direction": 1, "warmup": 0.0})
+    both = FaultRule.from_dict("actuator_current", {"rule": "cusum", "k": 0.5, "h": 3.0, "warmup": 0.0})
+    neg = [0, 0] + [-2.0] * 10
+    assert not any(s.active for s in _feed(up, neg))           # a negative shift never accumulates
+    assert any(s.active for s in _feed(both, neg))             # the two-sided test alarms on it
+    assert max(s.statistic for s in _feed(up, neg)) == 0.0
+    pos = [0, 0] + [2.0] * 10                                   # +1.5 per sample: 3 exceeded at the 3rd
+    assert [s.active for s in _feed(up, pos)].index(True) == 2 + 2
+
+
+def test_command_gate_blocks_starts_after_a_jump_of_the_watched_estimate():
+    """A jump of n_f (a reference step) larger than step_gate blocks alarm starts for
+    step_hold samples; small changes and a missing n_f do not; an alarm already raised stays."""
+    r = FaultRule.from_dict("actuator_current", {"C": 1.0, "warmup": 0.0, "step_gate_param": "n_f",
+                                                 "step_gate": 20.0, "step_hold": 3})
+    det = Detector([r])
+    n_f = [0, 0, 100, 100, 100, 100, 100, 105, 105]
+    f_a = [0, 0, 5, 5, 5, 5, 5, 5, 5]
+    st = [det.step(0.01 * k, {"f_a": (f_a[k], 1.0), "n_f": (n_f[k], 1.0)})[0] for k in range(9)]
+    assert [s.gated for s in st] == [False, False, True, True, True, False, False, False, False]
+    assert [s.active for s in st] == [False] * 5 + [True] * 4       # +5 Δn_f: no new block
+    det2 = Detector([r])                                             # without n_f: no gate
+    st2 = [det2.step(0.01 * k, {"f_a": (f_a[k], 1.0)})[0] for k in range(9)]
+    assert [s.active for s in st2] == [False, False] + [True] * 7
+    det3 = Detector([r])                                             # raised before the jump
+    f_a3 = [5] * 9
+    st3 = [det3.step(0.01 * k, {"f_a": (f_a3[k], 1.0), "n_f": (n_f[k], 1.0)})[0] for k in range(9)]
+    assert all(s.active for s in st3)
+    with pytest.raises(DetectorConfigError, match="step_gate_param"):
+        FaultRule.from_dict("actuator_current", {"C": 1.0, "step_gate": 20.0})
+
+
 def test_warmup_suppresses_startup_alarms():
     r = FaultRule.from_dict("actuator_current", {"C": 1.0, "warmup": 0.05})
     st = _feed(r, [5] * 10)
@@ -143,3 +177,19 @@ def test_nan_and_wrong_size_samples_are_flagged_and_rejected(tmp_path):
         velocity = np.array([1.0])
         position = np.array([np.nan, 0.1])
     assert all(math.isnan(v) for v in ab._measurement(Msg()))
+
+
+def test_calibrate_drops_a_command_gate_the_estimator_cannot_feed():
+    """EKF-L has no n_f: calibrating a template with the n_f command gate removes the gate
+    (and says so) instead of shipping a gate that silently never acts."""
+    from fdi_ros.detection.calibrate import calibrate
+    from fdi_ros.sim.actuator_sim import simulate
+    from fdi_ros.sim.scenario import data_set
+    from fdi_ros.tools.common import load_estimator
+    gate = {"C": 1.0, "direction": 1, "step_gate_param": "n_f", "step_gate": 20.0, "step_hold": 8}
+    rules = [FaultRule.from_dict("actuator_current", gate)]
+    data = [simulate(data_set(1, seed=1000).fault_free())]
+    cal_l, info_l = calibrate(load_estimator("ekf_l"), rules, data)
+    assert cal_l[0].step_gate == 0.0 and "n_f" in info_l["notes"][0]
+    cal_nl, info_nl = calibrate(load_estimator("ekf_nl"), rules, data)
+    assert cal_nl[0].step_gate == 20.0 and cal_nl[0].step_hold == 8 and not info_nl["notes"]

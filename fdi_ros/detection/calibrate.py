@@ -49,7 +49,21 @@ def template_rules(rule: str, settings: dict | None = None) -> list[FaultRule]:
 
 def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
               warmup: float = 0.1, progress=None) -> tuple[list[FaultRule], dict]:
-    """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen."""
+    """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen.
+
+    A command gate on a name the estimator does not estimate (EKF-L has no n_f) is removed
+    from the rules, and ``info["notes"]`` says so."""
+    from ..estimation.ekf import ParameterEKF
+    names = set(ParameterEKF(ekf_cfg).names)
+    notes = []
+    kept = []
+    for r in rules:
+        if r.step_gate > 0 and r.step_gate_param not in names:
+            notes.append(f"{r.fault}: the command gate watches {r.step_gate_param!r}, which "
+                         f"{ekf_cfg.preset or 'this estimator'} does not estimate: gate removed")
+            r = replace(r, step_gate=0.0, step_gate_param="", step_hold=0)
+        kept.append(r)
+    rules = kept
     disabled = [replace(r, C=math.inf, h=math.inf) for r in rules]
     worst = {r.fault: 0.0 for r in rules}
     where = {r.fault: None for r in rules}
@@ -66,7 +80,7 @@ def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 
     for r in rules:
         level = worst[r.fault] * (1.0 + margin)
         out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
-    return out, {"max_statistic": worst, "worst_run": where}
+    return out, {"max_statistic": worst, "worst_run": where, "notes": notes}
 
 
 def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", stale_timeout=1.0,
@@ -78,9 +92,12 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
         if r.rule in ("threshold", "rebase"):
             sec["C"] = round(float(r.C), 4)
-        if r.rule == "threshold":
+        if r.rule in ("threshold", "cusum"):
             sec["direction"] = r.direction
             sec["hold"] = r.hold
+            if r.step_gate > 0:
+                sec.update(step_gate_param=r.step_gate_param, step_gate=r.step_gate,
+                           step_hold=r.step_hold)
         if r.rule == "cusum":
             sec.update(k=r.k, h=round(float(r.h), 4))
         if r.rule == "rebase":

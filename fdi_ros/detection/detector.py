@@ -5,7 +5,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
 ``z_i = θ̂_i / σ_i``. Rules:
 
 - ``threshold`` (the seed's): alarm while ``|θ̂_i| > C_i·σ_i``.
-- ``cusum``: a two-sided CUSUM on z_i with drift ``k`` and decision level ``h``; the alarm
+- ``cusum``: a CUSUM on z_i (two-sided, or one-sided with ``direction``) with drift ``k`` and decision level ``h``; the alarm
   holds while the statistic stays above ``h`` (a change detector that answers the seed's
   call for "more sophisticated decision logic": it accumulates small persistent evidence
   and ignores single-sample excursions).
@@ -15,7 +15,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   the estimator's fault model could not explain (an unmodelled load step, a reference step
   into saturation: NIS far above its χ² band) is absorbed into the baseline instead of
   raising an alarm; a fault that the model explains (moderate NIS) is not.
-- ``direction`` (threshold rule): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
+- ``direction`` (threshold and cusum rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
   The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
   *negative* current bias, so the sign separates a positive current fault from the load's
   onset in steady state; a negative current fault beside the usual load is the hard
@@ -27,6 +27,13 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   as at a reference step into saturation or an unmodelled load step); an alarm already
   raised is kept. A real fault that the model explains starts the alarm once its
   transient has passed.
+- ``step_gate_param`` + ``step_gate`` + ``step_hold`` (optional, threshold/cusum): the
+  command gate. No alarm can start for ``step_hold`` samples after the named estimate
+  jumped by more than ``step_gate`` in one sample. The actuator watches n_f, the filtered
+  speed command: a reference step moves it by Kp·ΔA = 40–380 rad/s, while a current or
+  sensor fault or a load step moves it by a few rad/s through the position loop. It is a
+  known-input transient (often into the current limit) that the soft model reproduces
+  poorly. A missing or non-finite estimate of the watched name leaves the gate inactive.
 
 Isolation: the faults are decided independently; a status says which fault it is. Levels
 follow diagnostic_msgs: OK 0, WARN 1 (statistic above ``warn_fraction`` of the threshold),
@@ -66,14 +73,18 @@ class FaultRule:
     hold: int = 3              # rebase: samples re-based after a NIS spike
     tau: float = 0.0           # rebase: baseline time constant [s] (0 = frozen)
     warmup: float = 0.1        # no alarm within this many seconds of the first estimate
-    direction: int = 0         # threshold: 0 two-sided, +1/−1 one-sided
+    direction: int = 0         # threshold/cusum: 0 two-sided, +1/−1 one-sided
+    step_gate_param: str = ""  # command gate: an estimate whose one-sample jump blocks starts
+    step_gate: float = 0.0     # command gate: |Δ| per sample above which starts are blocked (0 = off)
+    step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
         default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
         d = dict(d)
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
-                 "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction"}
+                 "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
+                 "step_gate_param", "step_gate", "step_hold"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -89,13 +100,23 @@ class FaultRule:
         def num(name, lo, default_v, integer=False):
             return setting_number(fault, d, name, lo, default_v, integer)
 
+        gate_param = d.get("step_gate_param", "")
+        if not isinstance(gate_param, str):
+            raise DetectorConfigError(f"{fault}.step_gate_param: expected the name of an estimate "
+                                      f"(e.g. n_f, the filtered speed command), got {gate_param!r}")
+        if num("step_gate", 0.0, 0.0) > 0 and not gate_param:
+            raise DetectorConfigError(f"{fault}.step_gate: set step_gate_param, the estimate whose "
+                                      f"jumps the gate watches")
+
         return cls(fault=fault, param=param, label=str(d.get("label", default[1])),
                    unit=str(d.get("unit", default[2])), rule=rule,
                    C=num("C", 0.0, 5.0), k=num("k", 0.0, 0.5), h=num("h", 0.0, 10.0),
                    on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
                    warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
-                   warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)))
+                   warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)),
+                   step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
+                   step_hold=num("step_hold", 0, 0, True))
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -145,6 +166,7 @@ class _State:
     t_last: float | None = None
     t_first: float | None = None
     gate_left: int = 0
+    gate_prev: float | None = None
 
 
 class Detector:
@@ -191,14 +213,22 @@ class Detector:
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
-                st.g_pos = max(0.0, st.g_pos + z - r.k)
-                st.g_neg = max(0.0, st.g_neg - z - r.k)
+                st.g_pos = max(0.0, st.g_pos + z - r.k) if r.direction >= 0 else 0.0
+                st.g_neg = max(0.0, st.g_neg - z - r.k) if r.direction <= 0 else 0.0
                 stat, thr = max(st.g_pos, st.g_neg), r.h
             if st.t_first is None:
                 st.t_first = t
             exceed = stat > thr and (t - st.t_first) >= r.warmup
             if spike and r.rule != "rebase":
                 st.gate_left = r.hold
+            if r.step_gate > 0:
+                # command gate: a jump of the watched estimate (the filtered speed command n_f
+                # at a reference step) starts a transient the fault model does not describe
+                g = estimates.get(r.step_gate_param, (math.nan, math.nan))[0]
+                if math.isfinite(g):
+                    if st.gate_prev is not None and abs(g - st.gate_prev) > r.step_gate:
+                        st.gate_left = max(st.gate_left, r.step_hold)
+                    st.gate_prev = g
             gated = st.gate_left > 0
             st.gate_left = max(0, st.gate_left - 1)
             ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)

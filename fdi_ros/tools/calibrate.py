@@ -55,10 +55,11 @@ def main(argv=None) -> int:
                     help="calibrate one rule for both faults instead of the template")
     ap.add_argument("--sets", default="1,2,3,4")
     ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
-    ap.add_argument("--variants", type=int, default=10, help="fault-free random variants per set")
-    ap.add_argument("--first-seed", default="1000",
-                    help="first calibration seed, or several comma-separated seed families, "
-                         "e.g. 1000,2000 (each >= 1000; evaluation uses 0 up; default 1000)")
+    ap.add_argument("--variants", type=int, default=40,
+                    help="fault-free random variants per set and seed family (default 40)")
+    ap.add_argument("--first-seed", default="1000,2000",
+                    help="first calibration seed, or several comma-separated seed families "
+                         "(each >= 1000; evaluation uses 0 up; default 1000,2000)")
     ap.add_argument("--margin", type=float, default=0.1, help="C = max × (1 + margin)")
     ap.add_argument("--nis-gate", type=float, default=40.0)
     ap.add_argument("--tau", type=float, default=0.0, help="rebase: baseline time constant [s]")
@@ -102,6 +103,8 @@ def main(argv=None) -> int:
     bar = tqdm(total=len(data), desc="calibrating", file=sys.stderr, disable=None)
     cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
     bar.close()
+    for note in info.get("notes", []):
+        print(f"note: {note}")
     out = a.out or f"config/detector_{cfg.preset}.yaml"
     text = detector_yaml(cal, **node, provenance={
         "estimator": cfg.preset, "rules": a.rule or a.template, "runs": f"{len(data)} ({src})",
@@ -110,7 +113,8 @@ def main(argv=None) -> int:
     with open(out, "w") as f:
         f.write(text)
     for r in cal:
-        print(f"{r.fault}: rule {r.rule}, C = {r.C:.4g} (max fault-free statistic "
+        level = f"h = {r.h:.4g}" if r.rule == "cusum" else f"C = {r.C:.4g}"
+        print(f"{r.fault}: rule {r.rule}, {level} (max fault-free statistic "
               f"{info['max_statistic'][r.fault]:.4g} in {info['worst_run'][r.fault]})")
     print(f"wrote {out}")
     return 0

@@ -55,7 +55,9 @@ def _mc_worker(args):
     res = []
     for sim in simulate(scs):
         rr = run(sim, cfg, rules)
-        res.append(score(rr, sim.scenario.fault_windows(), grace))
+        sc = score(rr, sim.scenario.fault_windows(), grace)
+        sc["name"] = sim.scenario.name
+        res.append(sc)
     return res
 
 
@@ -111,6 +113,11 @@ def monte_carlo(a, est, det) -> int:
               f"wrong isolation {wi}")
     print(f"wall time {wall:.1f} s for {len(scs)} runs (simulation + estimator + detector) "
           f"on {jobs_n} processes")
+    # every run's own score (name, per fault: detection, delay, alarm intervals, FA samples),
+    # so a user can find the runs behind a rate
+    summary["per_run"] = [{"name": r["name"], **{f: {k: r[f][k] for k in (
+        "present", "first_detection", "delay", "alarms", "false_alarm_samples",
+        "wrong_isolation_samples")} for f in FAULT_KEYS}} for r in results]
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(summary, fh, indent=2)
