@@ -45,6 +45,14 @@ def test_rebase_absorbs_changes_with_nis_spikes():
     assert st[7].statistic == pytest.approx(2.0)
 
 
+def test_one_sided_rebase_ignores_changes_of_the_other_sign():
+    r = FaultRule.from_dict("actuator_current", {"rule": "rebase", "C": 1.0, "direction": 1,
+                                                 "nis_gate": 50, "hold": 2, "warmup": 0.0})
+    st = _feed(r, [0, 0, 0, -3, -3, -3, 2, 2], nis=[1] * 8)
+    assert [s.active for s in st] == [False] * 6 + [True, True]
+    assert st[4].statistic == pytest.approx(-3.0)
+
+
 def test_cusum_accumulates_small_persistent_shift():
     r = FaultRule.from_dict("position_sensor", {"rule": "cusum", "k": 0.5, "h": 3.0, "warmup": 0.0})
     st = _feed(r, [0, 0] + [1.0] * 10)

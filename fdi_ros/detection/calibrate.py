@@ -92,7 +92,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
         if r.rule in ("threshold", "rebase"):
             sec["C"] = round(float(r.C), 4)
-        if r.rule in ("threshold", "cusum"):
+        if r.rule in ("threshold", "cusum", "rebase"):
             sec["direction"] = r.direction
             sec["hold"] = r.hold
             if r.step_gate > 0:

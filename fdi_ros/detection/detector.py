@@ -15,7 +15,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   the estimator's fault model could not explain (an unmodelled load step, a reference step
   into saturation: NIS far above its χ² band) is absorbed into the baseline instead of
   raising an alarm; a fault that the model explains (moderate NIS) is not.
-- ``direction`` (threshold and cusum rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
+- ``direction`` (all rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
   The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
   *negative* current bias, so the sign separates a positive current fault from the load's
   onset in steady state; a negative current fault beside the usual load is the hard
@@ -209,7 +209,8 @@ class Detector:
                         st.base += a * (mean - st.base)
                 st.hold_left = max(0, st.hold_left - 1)
                 st.t_last = t
-                stat, thr = abs(mean - st.base) / sigma, r.C
+                d = (mean - st.base) / sigma
+                stat, thr = (abs(d) if r.direction == 0 else r.direction * d), r.C
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
