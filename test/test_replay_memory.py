@@ -18,15 +18,23 @@ LOOPS = 6
 #: allowed growth of traced Python memory over the last loops, measured from the end of a
 #: loop already run under tracing (tracing starts after the first loops' imports and caches,
 #: so that objects replaced later were traced when made). Measured: replay tens of bytes;
-#: estimator ≈ 40 kB over its first five traced loops of 500 samples (rclpy's publish keeps
-#: small objects), then ≤ 6 kB per five loops, levelling off
-MAX_GROWTH = 32 * 1024
-WARM = 5     # estimator: traced loops before the baseline
+#: estimator: rclpy's publish keeps small objects (≈ 40 kB over the first five traced loops
+#: of 500 samples, then levelling off; 6.7–41 kB in six loops, too noisy to bound), so its
+#: check leaves allocations made inside rclpy out (then 2.4 kB measured in six loops)
+MAX_GROWTH = 16 * 1024
+WARM = 3     # estimator: traced loops before the baseline
 
 
-def _traced():
+def _traced(skip_rclpy=False):
     gc.collect()
-    return tracemalloc.get_traced_memory()[0]
+    if not skip_rclpy:
+        return tracemalloc.get_traced_memory()[0]
+    # allocations with rclpy in their traceback (its publish keeps small objects, levelling
+    # off after some tens of loops, not our state) left out
+    snap = tracemalloc.take_snapshot().filter_traces(
+        [tracemalloc.Filter(False, "*/rclpy/*", all_frames=True),
+         tracemalloc.Filter(False, tracemalloc.__file__)])
+    return sum(st.size for st in snap.statistics("filename"))
 
 
 def test_replay_loops_do_not_grow_and_flow_control_waits(ros_env, monkeypatch):
@@ -109,10 +117,10 @@ def test_estimator_looped_data_does_not_grow(ros_env, tmp_path):
         try:
             for _ in range(WARM):              # under tracing, so objects they replace are traced
                 loop()
-            base = _traced()
+            base = _traced(skip_rclpy=True)
             for _ in range(LOOPS):
                 loop()
-            growth = _traced() - base
+            growth = _traced(skip_rclpy=True) - base
         finally:
             tracemalloc.stop()
         n = sum(1 for is_cmd, _ in msgs if not is_cmd)

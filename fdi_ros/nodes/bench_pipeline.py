@@ -364,6 +364,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
     # QoS depth of every hop and the replay's flow control (see below and docs/PERFORMANCE.md)
     depth = int(os.environ.get("FDI_BENCH_MEMORY_QOS_DEPTH", "1000"))
     max_unacked = int(os.environ.get("FDI_BENCH_MEMORY_MAX_UNACKED", "500"))
+    pace = os.environ.get("FDI_BENCH_MEMORY_PACE", "fdi/estimate")
     pfile = _node_params(tmp, qos_depth=depth)
     lis = _CompactListener()
     procs = {k: NodeProcess(k, ["--params-file", str(pfile)], log_dir=tmp, name=k)
@@ -379,8 +380,8 @@ def run_memory(tmp: str, quick: bool) -> dict:
         mark = len(lis.diag)
         rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "loop:=true",
                                     "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0",
-                                    "-p", f"qos_depth:={depth}", "-p", f"max_unacked:={max_unacked}"],
-                         log_dir=tmp)
+                                    "-p", f"qos_depth:={depth}", "-p", f"max_unacked:={max_unacked}"]
+                         + (["-p", f"pace_topic:={pace}"] if pace else []), log_dir=tmp)
         allp = dict(procs, replay=rp)
         t0 = time.monotonic()
         samples.append((0.0, {k: rss_mb(p.proc.pid) for k, p in allp.items()}, 0))
@@ -430,6 +431,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
             "bag_seconds_target": total, "samples_diagnosed": done, "samples_target": need,
             "rate_x": rate, "segment_s": seg, "loops": loops, "wall_s": wall, "nodes": nodes,
             "qos_depth": depth, "replay_max_unacked": max_unacked, "replay_acks": replay_acks,
+            "replay_pace_topic": pace,
             "estimator_counts": est_counts,
             "rss_samples": len(samples), "loadavg_start": load0, "loadavg_end": load1,
             "max_growth_mb": max(v["growth_mb"] for v in nodes.values()),
@@ -538,7 +540,8 @@ def print_result(r: dict) -> None:
         print(f"{n:<16} {r['bag_seconds_processed']:.0f} of {r['bag_seconds_target']:.0f} s bag time "
               f"({r['samples_diagnosed']}/{r['samples_target']} samples) at {r['rate_x']:g}x in "
               f"{r['wall_s']:.0f} s; load {r['loadavg_start']} -> {r['loadavg_end']}; QoS depth "
-              f"{r.get('qos_depth')}, replay max_unacked {r.get('replay_max_unacked')}")
+              f"{r.get('qos_depth')}, replay max_unacked {r.get('replay_max_unacked')}, paced on "
+              f"{r.get('replay_pace_topic') or '-'}")
         print(f"{n:<16} replay flow control: {r.get('replay_acks') or '-'}; estimator counters "
               f"{r.get('estimator_counts')}")
         for k, v in r["nodes"].items():

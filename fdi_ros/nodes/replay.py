@@ -21,6 +21,17 @@ of RSS for good; with ``max_unacked:=500`` +0.5 MB, docs/PERFORMANCE.md). The re
 writers use a 20 ms heartbeat (a Fast DDS profile written at start unless
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` is set) so that acknowledgements come within
 milliseconds, not Fast DDS's default 3 s.
+
+Pacing on a consumer's output (``pace_topic``, off by default; ``pace_type`` its message
+type, default ``diagnostic_msgs/msg/DiagnosticArray``, whose first field is a header): the
+acknowledgements above only say a sample reached the subscriber's queue, not that it was
+processed, so a slow estimator still queues (and drops, at keep-last ``qos_depth``) what it
+cannot process. With ``pace_topic:=fdi/estimate`` the replay takes that topic's raw messages
+(no executor; the header stamp from the CDR) and, checking every 20th message, holds while
+the latest stamp is more than ``max_ahead`` seconds of bag time (default 1.0) behind the
+message it is about to publish (at most ``ack_timeout`` per hold); at the end of each loop it
+waits until the consumer is within ``max_ahead`` of the loop's last stamp before jumping back. Measured: 7.9× achieved for 10×
+at load 4.2 (a paced replay follows its slowest consumer).
 """
 from __future__ import annotations
 
@@ -81,6 +92,9 @@ class Replay:
         self.progress_period = declare(node, "progress_period", 1.0)
         self.max_unacked = declare(node, "max_unacked", 0)
         self.ack_timeout = declare(node, "ack_timeout", 5.0)
+        pace_topic = str(declare(node, "pace_topic", ""))
+        pace_type = str(declare(node, "pace_type", "diagnostic_msgs/msg/DiagnosticArray"))
+        self.max_ahead = declare(node, "max_ahead", 1.0)
         self._check_params(depth)
         if isinstance(topics, str):
             topics = [topics]
@@ -129,6 +143,18 @@ class Replay:
         self.total = sum(c.msgcount for c in self.conns)
         self.ack_waits = self.ack_timeouts = 0
         self.ack_wait_s = self.ack_wait_max = 0.0
+        # pacing on a consumer's output (pace_topic): its latest header stamp, raw CDR taken
+        # without an executor
+        self.pace_sub = None
+        self.pace_ns = None
+        self.pace_holds = self.pace_timeouts = 0
+        self.pace_hold_s = 0.0
+        if pace_topic:
+            cls = _msg_class(pace_type)
+            if cls is None:
+                self.reader.close()
+                raise StartupError(f"parameter 'pace_type': unknown message type {pace_type!r}")
+            self.pace_sub = node.create_subscription(cls, pace_topic, lambda m: None, qos, raw=True)
 
     def _check_params(self, depth):
         def num(name, v, lo, strict=True):
@@ -141,6 +167,7 @@ class Replay:
         self.wait_timeout = num("wait_timeout", self.wait_timeout, 0.0)
         self.progress_period = num("progress_period", self.progress_period, 0.0, strict=False)
         self.ack_timeout = num("ack_timeout", self.ack_timeout, 0.0)
+        self.max_ahead = num("max_ahead", self.max_ahead, 0.0)
         for name, v in (("loop", self.loop), ("publish_clock", self.publish_clock)):
             if not isinstance(v, bool):
                 raise StartupError(f"parameter '{name}': must be true or false, got {v!r}")
@@ -209,10 +236,52 @@ class Replay:
         return self._ok()
 
     def _ack_summary(self) -> str:
-        if not self.max_unacked:
-            return ""
-        return (f"; {self.ack_waits} waits for acknowledgement ({self.ack_wait_s:.3f} s in "
-                f"total, longest {self.ack_wait_max:.3f} s, {self.ack_timeouts} timed out)")
+        out = ""
+        if self.max_unacked:
+            out += (f"; {self.ack_waits} waits for acknowledgement ({self.ack_wait_s:.3f} s in "
+                    f"total, longest {self.ack_wait_max:.3f} s, {self.ack_timeouts} timed out)")
+        if self.pace_sub is not None:
+            out += (f"; paced: {self.pace_holds} holds ({self.pace_hold_s:.3f} s), "
+                    f"{self.pace_timeouts} timed out")
+        return out
+
+    def _take_pace(self):
+        """Take every queued message of ``pace_topic``; keep the latest header stamp."""
+        import struct
+
+        sub = self.pace_sub
+        while True:
+            try:
+                with sub.handle:
+                    info = sub.handle.take_message(sub.msg_type, True)
+            except Exception:
+                return
+            if info is None:
+                return
+            b = info[0]
+            if len(b) >= 12:
+                sec, nsec = struct.unpack_from("<iI" if b[1] == 1 else ">iI", b, 4)
+                self.pace_ns = sec * 1_000_000_000 + nsec
+
+    def _hold(self, t_ns: int) -> bool:
+        """``pace_topic``: wait while the consumer's latest stamp is more than ``max_ahead``
+        seconds of bag time behind ``t_ns`` (at most ``ack_timeout``). False when shutting down."""
+        self._take_pace()
+        lim = int(self.max_ahead * 1e9)
+        if self.pace_ns is not None and t_ns - self.pace_ns <= lim:
+            return True
+        t0 = time.monotonic()
+        self.pace_holds += 1
+        while self._ok():
+            self._take_pace()
+            if self.pace_ns is not None and t_ns - self.pace_ns <= lim:
+                break
+            if time.monotonic() - t0 > self.ack_timeout:
+                self.pace_timeouts += 1
+                break
+            time.sleep(0.001)
+        self.pace_hold_s += time.monotonic() - t0
+        return self._ok()
 
     def run(self) -> int:
         from rosgraph_msgs.msg import Clock
@@ -242,10 +311,18 @@ class Replay:
                         wall0, first_ns = time.monotonic(), t_ns
                     if not self._sleep_until(wall0 + (t_ns - first_ns) / 1e9 / self.rate):
                         return 0
+                    if self.pace_sub is not None and sent % 20 == 0 \
+                            and (t_ns - first_ns) > self.max_ahead * 1e9:   # every 20th: CPU
+                        if not self._hold(t_ns):
+                            return 0
+                        late = time.monotonic() - (wall0 + (t_ns - first_ns) / 1e9 / self.rate)
+                        if late > 0:
+                            wall0 += late
                     if self.clock_pub is not None:
                         self.clock_pub.publish(Clock(clock=ns_stamp(t_ns)))
                     self.pubs[conn.topic.lstrip("/")].publish(bytes(raw))
                     sent += 1
+                    last_ns = t_ns
                     unacked += 1
                     if self.max_unacked and unacked >= self.max_unacked:
                         unacked = 0
@@ -270,6 +347,10 @@ class Replay:
                 return 2
             if not self.loop:
                 break
+            if self.pace_sub is not None:     # the consumer catches up (to max_ahead) before the jump back
+                if not self._hold(last_ns):
+                    return 0
+                self.pace_ns = None
             log.info(f"loop {it} done, restarting{self._ack_summary()}")
         elapsed = time.monotonic() - t_run0
         from rclpy.duration import Duration
