@@ -304,9 +304,14 @@ def test_estimator_restart_mid_bag_recovers(pipe):
             assert seq[st][lb][1:] == (m, sg), (st, lb)
     if start == k0:      # no estimate lost: the decisions too, sample for sample
         assert_same(seq, ref)
-    else:                # decisions of the stateless threshold rule
+    else:                # decisions of the stateless threshold rule, once the restarted
+        # detector's warmup (0.1 s from the first estimate it saw) is over: the offline run
+        # started `k0 - start` samples earlier, so its warmup ended earlier (one sample of
+        # margin: the warmup compares float seconds, 0.1 s may end a sample later)
+        warm_end = first + 110_000_000
         for st in ref:
-            assert seq[st]["actuator current"][0] == ref[st]["actuator current"][0]
+            if st >= warm_end:
+                assert seq[st]["actuator current"][0] == ref[st]["actuator current"][0], st
 
 
 def test_use_sim_time_same_result(ros_env, tmp_path):
