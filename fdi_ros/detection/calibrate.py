@@ -92,16 +92,15 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
         if r.rule in ("threshold", "rebase"):
             sec["C"] = round(float(r.C), 4)
-        if r.rule in ("threshold", "cusum", "rebase"):
-            sec["direction"] = r.direction
-            sec["hold"] = r.hold
-            if r.step_gate > 0:
-                sec.update(step_gate_param=r.step_gate_param, step_gate=r.step_gate,
-                           step_hold=r.step_hold)
+        sec["direction"] = r.direction
+        sec["hold"] = r.hold
+        if r.step_gate > 0:
+            sec.update(step_gate_param=r.step_gate_param, step_gate=r.step_gate,
+                       step_hold=r.step_hold)
         if r.rule == "cusum":
             sec.update(k=r.k, h=round(float(r.h), 4))
         if r.rule == "rebase":
-            sec.update(nis_gate=r.nis_gate, hold=r.hold, tau=r.tau)
+            sec.update(nis_gate=r.nis_gate, tau=r.tau)
         elif r.nis_gate:
             sec["nis_gate"] = r.nis_gate
         sec["warmup"] = r.warmup

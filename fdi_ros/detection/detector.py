@@ -27,7 +27,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   as at a reference step into saturation or an unmodelled load step); an alarm already
   raised is kept. A real fault that the model explains starts the alarm once its
   transient has passed.
-- ``step_gate_param`` + ``step_gate`` + ``step_hold`` (optional, threshold/cusum): the
+- ``step_gate_param`` + ``step_gate`` + ``step_hold`` (optional, every rule): the
   command gate. No alarm can start for ``step_hold`` samples after the named estimate
   jumped by more than ``step_gate`` in one sample. The actuator watches n_f, the filtered
   speed command: a reference step moves it by Kp·ΔA = 40–380 rad/s, while a current or
@@ -73,7 +73,7 @@ class FaultRule:
     hold: int = 3              # rebase: samples re-based after a NIS spike
     tau: float = 0.0           # rebase: baseline time constant [s] (0 = frozen)
     warmup: float = 0.1        # no alarm within this many seconds of the first estimate
-    direction: int = 0         # threshold/cusum: 0 two-sided, +1/−1 one-sided
+    direction: int = 0         # 0 two-sided, +1/−1 one-sided (every rule)
     step_gate_param: str = ""  # command gate: an estimate whose one-sample jump blocks starts
     step_gate: float = 0.0     # command gate: |Δ| per sample above which starts are blocked (0 = off)
     step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
