@@ -48,6 +48,9 @@ DETECTOR = {"faults": ["actuator_current", "position_sensor"],
     ({"model": "quantum"}, "model"),
     ({"Q3": 1.0}, "Q3"),
     ({"pairing_timeout": -1.0}, "pairing_timeout"),
+    ({"sched_priority": 200}, "sched_priority"),
+    ({"cpu_affinity": [4096]}, "cpu_affinity"),
+    ({"executor": "multi"}, "executor"),
 ])
 def test_estimator_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), **change)})
@@ -62,6 +65,7 @@ def test_estimator_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     ({"position_sensor.rule": "magic"}, "position_sensor.rule"),
     ({"stale_timeout": 0.0}, "stale_timeout"),
     ({"actuator_current.bogus": 1}, "bogus"),
+    ({"sched_priority": -1}, "sched_priority"),
 ])
 def test_detector_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     p = dict(DETECTOR)
@@ -109,6 +113,29 @@ def test_replay_errors_are_one_line(ros_env, tmp_path):
     assert rc == 2 and "acme_msgs/msg/Thing" in out and "Traceback" not in out, out
     rc, out = run_node("replay", ["-p", "bag:=set4", "-p", "rate:=-2.0"])
     assert rc == 2 and "'rate'" in out, out
+    rc, out = run_node("replay", ["-p", "bag:=set4", "-p", "sched_priority:=100"])
+    assert rc == 2 and "'sched_priority'" in out and "Traceback" not in out, out
+
+
+def test_sched_priority_applied_or_warned(ros_env, tmp_path):
+    """sched_priority: every thread SCHED_FIFO where permitted (root, CAP_SYS_NICE), else a
+    warning and the normal scheduler; the status value ``scheduling`` says which."""
+    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), diagnostics_period=0.2)})
+    lis = Listener()
+    try:
+        with NodeProcess("estimator", ["--params-file", str(f), "-p", "sched_priority:=1"],
+                         log_dir=tmp_path) as est:
+            got = lis.wait_for(lambda: [status_values(s) for _, _, s in lis.statuses("estimator: filter")],
+                               60, "the estimator's status")
+            sched = got[-1]["scheduling"]
+            if sched.startswith("SCHED_FIFO"):
+                tids = os.listdir(f"/proc/{est.proc.pid}/task")
+                assert tids and all(os.sched_getscheduler(int(t)) == os.SCHED_FIFO for t in tids), sched
+            else:
+                assert sched.startswith("normal scheduler (SCHED_FIFO refused)"), sched
+                assert "sched_priority 1 not applied" in est.output()
+    finally:
+        lis.close()
 
 
 def _irregular_bag(path):

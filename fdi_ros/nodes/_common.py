@@ -57,7 +57,10 @@ def run_node(prog: str, args, build, spin=True) -> int:
             return int(node.run() or 0)
         ex = SingleThreadedExecutor()
         ex.add_node(node)
-        ex.spin()
+        if getattr(node, "executor_kind", "single") == "lean":
+            spin_lean(node, ex)
+        else:
+            ex.spin()
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
@@ -70,9 +73,197 @@ def run_node(prog: str, args, build, spin=True) -> int:
         rclpy.try_shutdown()
 
 
+#: the ``executor`` node parameter: ``lean`` (default) waits on the node's subscriptions,
+#: timers and services in one rcl wait set built once and dispatches them directly;
+#: ``single`` is rclpy's SingleThreadedExecutor
+EXECUTORS = ("lean", "single")
+
+
+def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
+    """Spin ``node`` with a lean loop instead of ``executor.spin()``.
+
+    rclpy's SingleThreadedExecutor rebuilds its wait set in Python on every wake (every
+    subscription, timer, service, QoS event handler and guard condition of the node, through
+    generators, ExitStacks and Tasks): measured ≈ 0.1–0.3 ms of CPU per message at 100 Hz
+    with two or three wakes per measurement, several times the filter step. This loop builds
+    one ``rcl`` wait set for the node's subscriptions, timers and services once, and per
+    wake clears and refills it (C calls) and calls the ready callbacks itself, one message
+    per ready subscription per wake (readiness is level-triggered, so a queue drains over
+    consecutive wakes, interleaved as the executor would). Everything else (QoS event
+    handlers, guard conditions, entities created after the start) is left to ``executor``,
+    spun without blocking every ``housekeeping_period`` seconds and whenever the node's
+    entities change. SIGINT is seen at least every 0.1 s (the wait's timeout);
+    SIGTERM/shutdown raises ``ExternalShutdownException`` as the executor does."""
+    import time as _time
+    from contextlib import ExitStack
+
+    from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
+                                 ShutdownException, TimeoutException)
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.subscription import Subscription
+
+    ctx = node.context
+    with_info = Subscription.CallbackType.WithMessageInfo
+
+    def housekeeping():
+        for _ in range(64):      # every ready entity, one callback each (bounded)
+            try:
+                handler, _e, _n = executor.wait_for_ready_callbacks(timeout_sec=0)
+            except (TimeoutException, ShutdownException, ConditionReachedException):
+                return
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+
+    while ctx.ok():
+        subs, timers, srvs = list(node.subscriptions), list(node.timers), list(node.services)
+        sizes = (len(subs), len(timers), len(srvs))
+        with ExitStack() as stack:
+            for e in subs + timers + srvs:
+                stack.enter_context(e.handle)
+            stack.enter_context(ctx.handle)
+            ws = _rclpy.WaitSet(len(subs), 0, len(timers), 0, len(srvs), 0, ctx.handle)
+            sh = [(x.handle, x.handle.pointer, x) for x in subs]
+            th = [(x.handle, x.handle.pointer, x) for x in timers]
+            vh = [(x.handle, x.handle.pointer, x) for x in srvs]
+            next_house = _time.monotonic() + housekeeping_period
+            while True:
+                ws.clear_entities()
+                for h, _p, _x in sh:
+                    ws.add_subscription(h)
+                for h, _p, _x in th:
+                    ws.add_timer(h)
+                for h, _p, _x in vh:
+                    ws.add_service(h)
+                ws.wait(100_000_000)
+                if not ctx.ok():
+                    raise ExternalShutdownException()
+                ready = ws.get_ready_entities("timer")
+                if ready:
+                    for h, ptr, t in th:
+                        if ptr in ready and h.is_timer_ready():
+                            h.call_timer()
+                            t.callback()
+                ready = ws.get_ready_entities("subscription")
+                if ready:
+                    for h, ptr, sub in sh:
+                        if ptr in ready:
+                            r = h.take_message(sub.msg_type, sub.raw)
+                            if r is not None:
+                                if sub._callback_type is with_info:
+                                    sub.callback(r[0], r[1])
+                                else:
+                                    sub.callback(r[0])
+                ready = ws.get_ready_entities("service")
+                if ready:
+                    for h, ptr, srv in vh:
+                        if ptr in ready:
+                            request, header = h.service_take_request(srv.srv_type.Request)
+                            if header is not None:
+                                srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+                now = _time.monotonic()
+                if now >= next_house:
+                    next_house = now + housekeeping_period
+                    housekeeping()
+                    if not ctx.ok():
+                        raise ExternalShutdownException()
+                    if sum(1 for _ in node.subscriptions) != sizes[0] or \
+                            sum(1 for _ in node.timers) != sizes[1] or sum(1 for _ in node.services) != sizes[2]:
+                        break            # entities added or removed: rebuild the wait set
+
+
 def _one_line(e: BaseException) -> str:
     s = " ".join(str(e).split())
     return s or type(e).__name__
+
+
+# ----------------------------------------------------------------------------- scheduling
+#: node-level scheduling parameters shared by replay, estimator and detector (docs/NODES.md)
+SCHED_PARAMS = {
+    # 0: the normal scheduler (default). 1-99: every thread of the process runs SCHED_FIFO at
+    # this priority (real-time; needs root or CAP_SYS_NICE, or an rtprio limit)
+    "sched_priority": 0,
+    # CPU numbers the process's threads may run on ([]: unchanged)
+    "cpu_affinity": [],
+    # how the node is spun: "lean" (spin_lean) or "single" (rclpy's SingleThreadedExecutor)
+    "executor": "lean",
+}
+
+
+def check_sched_params(p) -> None:
+    """Validate ``sched_priority``/``cpu_affinity`` in the node's parameters ``p`` (in
+    place: ``cpu_affinity`` becomes a list of ints); StartupError with the reason."""
+    import os
+
+    v = p["sched_priority"]
+    hi = os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+        raise StartupError(f"parameter 'sched_priority': expected an integer 0 (normal scheduler) "
+                           f"or 1-{hi} (SCHED_FIFO priority), got {v!r}")
+    if v and not hasattr(os, "sched_setscheduler"):
+        raise StartupError("parameter 'sched_priority': this platform has no sched_setscheduler")
+    cpus = p["cpu_affinity"]
+    if cpus is None or cpus == "":
+        cpus = []
+    if isinstance(cpus, int) and not isinstance(cpus, bool):
+        cpus = [cpus]
+    n = os.cpu_count() or 1
+    if not isinstance(cpus, list) or any(isinstance(c, bool) or not isinstance(c, int)
+                                         or not 0 <= c < n for c in cpus):
+        raise StartupError(f"parameter 'cpu_affinity': expected a list of CPU numbers 0-{n - 1} "
+                           f"([] = all), got {cpus!r}")
+    p["cpu_affinity"] = sorted(set(cpus))
+    if p.get("executor", "lean") not in EXECUTORS:
+        raise StartupError(f"parameter 'executor': expected one of {', '.join(EXECUTORS)}, "
+                           f"got {p.get('executor')!r}")
+
+
+def apply_sched(priority: int, cpus=(), logger=None) -> str:
+    """Put every thread of this process (rclpy's and the DDS threads already started; threads
+    started later inherit it) under SCHED_FIFO ``priority`` (0: leave the scheduler alone)
+    and onto ``cpus`` (empty: leave the affinity alone). Not being permitted is a warning, not
+    an error: the node runs with the normal scheduler. Returns what is in effect, in words
+    (the nodes report it in their status)."""
+    import os
+
+    tids = []
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    done = []
+    if cpus:
+        try:
+            for t in tids:
+                try:
+                    os.sched_setaffinity(t, cpus)
+                except ProcessLookupError:   # the thread ended meanwhile
+                    pass
+            done.append(f"CPUs {','.join(map(str, cpus))}")
+        except OSError as e:
+            msg = f"cpu_affinity {list(cpus)} not applied: {e.strerror or e}"
+            done.append(msg)
+            if logger is not None:
+                logger.warning(msg)
+    if priority:
+        try:
+            for t in tids:
+                try:
+                    os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(priority))
+                except ProcessLookupError:
+                    pass
+            done.insert(0, f"SCHED_FIFO {priority}")
+        except OSError as e:
+            msg = (f"sched_priority {priority} not applied ({e.strerror or e}): SCHED_FIFO needs root, "
+                   f"CAP_SYS_NICE or an rtprio limit (ulimit -r, /etc/security/limits.conf); "
+                   f"running with the normal scheduler")
+            done.insert(0, "normal scheduler (SCHED_FIFO refused)")
+            if logger is not None:
+                logger.warning(msg)
+        else:
+            if logger is not None:
+                logger.info(f"real-time scheduling: SCHED_FIFO priority {priority} on {len(tids)} threads")
+    return "; ".join(done) or "normal scheduler"
 
 
 # ----------------------------------------------------------------------------- parameters

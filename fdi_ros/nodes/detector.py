@@ -21,9 +21,9 @@ from __future__ import annotations
 import math
 import sys
 
-from ._common import (StartupError, all_params, decode_estimate, decode_estimate_cdr, declare,
-                      fnum, key_values, level_bytes, run_node, stamp_ns, status_prefix,
-                      warn_unapplied_sections)
+from ._common import (SCHED_PARAMS, StartupError, all_params, apply_sched, check_sched_params,
+                      decode_estimate, decode_estimate_cdr, declare, fnum, key_values,
+                      level_bytes, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
 from .cdr import encode_array
 
 PROG = "detector"
@@ -36,12 +36,15 @@ NODE_PARAMS = {
     "stale_period": 1.0,
     "qos_depth": 1000,
     # subscribe fdi/estimate raw and publish /diagnostics as CDR bytes written in Python
-    # (nodes.cdr: the same messages without rclpy's per-message conversion; 500 estimates/s
-    # from the rotor); config/rotor_detector.yaml sets it
-    "raw_cdr": False,
+    # (nodes.cdr: the same messages without rclpy's per-message conversion, ≈ 0.4 ms less
+    # per estimate; docs/PERFORMANCE.md); false: rclpy's typed messages
+    "raw_cdr": True,
     # per executor wake, take every estimate already queued (one wake per batch instead of
     # one per message, as the estimator's take_all); config/rotor_detector.yaml sets it
     "take_all": False,
+    # real-time set-up and spinning of the process (_common.SCHED_PARAMS): sched_priority,
+    # cpu_affinity, executor
+    **SCHED_PARAMS,
 }
 _KNOWN_TOP = {"preset", "faults"}
 DEFAULT_PRESET = "detector_ekf_nl"
@@ -109,6 +112,7 @@ def _node_class():
             for k in ("raw_cdr", "take_all"):
                 if not isinstance(p[k], bool):
                     raise StartupError(f"parameter '{k}': expected true or false, got {p[k]!r}")
+            check_sched_params(p)
             self.p = p
             self.prefix = status_prefix(self)
             qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
@@ -130,6 +134,8 @@ def _node_class():
             self.last_stale_pub = None
             self.n = 0
             self.create_timer(min(p["stale_timeout"] / 10, 0.1), self.on_timer)
+            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
+            self.executor_kind = p["executor"]
             self.get_logger().info(
                 "faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "
                                       f"{r.h if r.rule == 'cusum' else r.C:g})" for r in self.det.rules)

@@ -29,8 +29,9 @@ import sys
 import time
 from collections import deque
 
-from ._common import (StartupError, all_params, declare, encode_estimate, encode_estimate_cdr,
-                      key_values, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (SCHED_PARAMS, StartupError, all_params, apply_sched, check_sched_params,
+                      declare, encode_estimate, encode_estimate_cdr, key_values, run_node,
+                      stamp_ns, status_prefix, warn_unapplied_sections)
 
 PROG = "estimator"
 
@@ -56,8 +57,12 @@ NODE_PARAMS = {
     # per batch instead of one per message); the rotor adapter defaults to true
     "take_all": False,
     # publish fdi/estimate as CDR bytes written in Python (nodes.cdr; the same message,
-    # without building KeyValue objects and rclpy's conversion); the rotor adapter: true
-    "raw_cdr": False,
+    # without building KeyValue objects and rclpy's conversion: 0.5 ms less per estimate of
+    # the actuator, docs/PERFORMANCE.md); false: rclpy's typed message
+    "raw_cdr": True,
+    # real-time set-up and spinning of the process (_common.SCHED_PARAMS): sched_priority,
+    # cpu_affinity, executor
+    **SCHED_PARAMS,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -147,6 +152,9 @@ def _node_class():
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
             self.create_timer(p["diagnostics_period"], self.publish_status, clock=steady)
+            # last: every thread rclpy and DDS have started by now gets the scheduling
+            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
+            self.executor_kind = p["executor"]
             self.get_logger().info(
                 f"preset {self.config.preset} (model {self.config.model}, estimating "
                 f"{list(self.config.estimate)}); {p['measurement_topic']} + {p['command_topic']} "
@@ -173,6 +181,7 @@ def _node_class():
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
                     raise StartupError(f"parameter '{k}': expected a number > 0, got {v!r}")
                 p[k] = float(v)
+            check_sched_params(p)
 
         def _init_state(self):
             self.pending = deque()       # (t_ns, stamp, y, steady arrival)
@@ -495,7 +504,7 @@ def _node_class():
                       ("compute_ms_mean", comp * 1e3), ("compute_ms_max", self.compute_max * 1e3),
                       ("estimate_subscribers", str(self.pub.get_subscription_count())),
                       ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan),
-                      ("last_problem", self.last_problem)]
+                      ("last_problem", self.last_problem), ("scheduling", self.sched)]
             st = DiagnosticStatus(level=level, name=f"{status_prefix(self)}: filter",
                                   hardware_id=self.p["hardware_id"], message=msg,
                                   values=key_values(pairs))
