@@ -1,26 +1,34 @@
 """ROS pipeline benchmarks for ``fdi bench``: replay → estimator → detector as three processes.
 
+Every timing comes from DDS itself: the benchmark's listener (:class:`_RawListener`)
+subscribes raw and reads each message's ``source_timestamp`` (the publisher's wall clock when
+it wrote the sample) and ``received_timestamp`` (when this process's DDS layer received it)
+from its message info, so its own Python queueing never enters a figure (the earlier method,
+arrival times in the listener's executor at both ends, was off by its queueing, down to
+negative latencies).
+
 ``pipeline_rate``: the whole bag set4 (300 measurements) replayed at increasing rates; per
 rate the number of measurements diagnosed on ``/diagnostics`` (distinct stamps of the
 detector's statuses) against the number published; the highest rate without loss is
-reported. ``pipeline_latency``: at 1× (100 Hz), per measurement, the time from its arrival
-at an in-process listener subscribed to ``actuator/joint_states`` (a proxy for its
-publication: the same DDS hop the estimator sees) to the arrival of the detector's
-``/diagnostics`` for that stamp, median and p99. Uses the launch-free harness, a domain id of
-its own and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; the estimator runs the compiled
-backend (``backend:=numba``).
+reported. ``pipeline_latency``: at 1× (100 Hz), per measurement, from the replay's
+publication of it to the detector's publication of its ``/diagnostics`` array and to that
+array's reception by the listener, median/p90/p99/max, with the hops on the way (command of
+the same stamp, estimate); per node set-up (``LATENCY_VARIANTS``: rclpy's executor and typed
+messages as before, the shipped defaults, the defaults under SCHED_FIFO). Uses the
+launch-free harness, a domain id of its own and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
+the estimator runs the compiled backend (``backend:=numba``).
 
 ``pipeline_multi``: ten actuators, i.e. ten estimator+detector pairs in namespaces
 ``/act0`` … ``/act9`` (20 processes), each fed at 1× (100 Hz) by its own replay of a bag
 of continuous stamps (the shipped sets concatenated); per node the CPU it used during the
 replay (utime + stime from ``/proc/<pid>/stat`` over the wall time), the machine's total
-CPU (``/proc/stat``, other users included) and per pair whether it falls behind: samples
-the estimator's own counters (received, processed; its latest status after the listener
-has drained) against the published samples, the detector's diagnostics seen by the
-benchmark's listener, and the lag of each ``/diagnostics`` arrival behind the
-measurement's schedule (arrival − first arrival − (stamp − first stamp)) as that listener
-sees it (one Python process receiving 1,000 messages/s: on a saturated machine it is itself
-the slowest consumer, hence the estimators' counters). ``pipeline_memory``: one pair, the
+CPU (``/proc/stat``, other users included) and per pair: the measurements diagnosed (of
+3,000), the estimator's own counters (received, processed; its latest status), and the
+latency of each diagnosis (the detector's publication after the replay's publication of
+the measurement: DDS source timestamps, independent of the listener's speed), median, p99,
+max and the first and last tenth of the run: a pair falls behind when a sample is never
+diagnosed or its latency grows by more than 100 ms over the run (a backlog).
+``pipeline_memory``: one pair, the
 resident size (``VmRSS`` of ``/proc/<pid>/status``) of replay, estimator and detector at the
 start and through a looped replay at a high rate until one hour of bag time has been
 processed (a 60 s bag looped 60 times at 10x, ``FDI_BENCH_MEMORY_RATE``; each loop jumps
@@ -31,12 +39,13 @@ QoS depth (1,000; ``FDI_BENCH_MEMORY_QOS_DEPTH``) and the replay flow control
 ``max_unacked:=500`` (``FDI_BENCH_MEMORY_MAX_UNACKED``, 0 = off): a DDS writer keeps the memory
 of its largest backlog of unacknowledged samples (bounded by the depth), so the earlier depth
 of 20,000 without flow control let every load spike raise the replay's and the estimator's
-RSS for good. The listeners keep only (arrival, stamp, name) per message, not the messages.
+RSS for good. The listeners keep only (timestamps, stamp, name) per message, not the messages.
 """
 from __future__ import annotations
 
 import os
 import statistics
+import struct
 import tempfile
 import time
 from pathlib import Path
@@ -47,75 +56,262 @@ def _env():
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
-class _Pipeline:
-    def __init__(self, tmp: str, backend: str = "numba"):
-        from ..paramfile import config_path, load_params
-        from .harness import Listener, NodeProcess, write_params_file
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
 
-        _env()
-        est = dict(load_params(config_path("ekf_nl"), "estimator"), backend=backend,
-                   diagnostics_period=1.0)
-        det = load_params(config_path("detector_ekf_nl"), "detector")
-        self.pfile = write_params_file(Path(tmp) / "params.yaml", {"estimator": est, "detector": det})
-        self.tmp = tmp
-        self.listener = Listener(name="fdi_bench")
-        self.arrivals = {}
+
+def peek_array(b):
+    """(header stamp [ns], name of the first status or '') of the little-endian CDR bytes of
+    a ``DiagnosticArray``; None if they do not parse. Only the fields it needs are read."""
+    try:
+        if len(b) < 16 or b[1] != 1:
+            return None
+        sec, nsec = _STAMP.unpack_from(b, 4)
+        n, = _U32.unpack_from(b, 12)
+        o = 16 + n
+        o += -o % 4
+        count, = _U32.unpack_from(b, o)
+        st = sec * 1_000_000_000 + nsec
+        if not count:
+            return st, ""
+        o += 5                                  # count, level octet
+        o += -o % 4
+        n, = _U32.unpack_from(b, o)
+        return st, b[o + 4:o + 3 + n].decode()
+    except (struct.error, UnicodeDecodeError, IndexError):
+        return None
+
+
+def peek_stamp(b):
+    """Header stamp [ns] of the little-endian CDR bytes of any message starting with a
+    ``std_msgs/Header`` (JointState, DiagnosticArray); None if too short."""
+    if len(b) < 12 or b[1] != 1:
+        return None
+    sec, nsec = _STAMP.unpack_from(b, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def set_sched(priority: int) -> str:
+    """SCHED_FIFO ``priority`` (0: SCHED_OTHER) for every thread of this process."""
+    if priority:
+        from ._common import apply_sched
+        return apply_sched(priority)
+    for t in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setscheduler(int(t), os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
+    return "normal scheduler"
+
+
+class _RawListener:
+    """The benchmark's listener: raw subscriptions (no deserialisation; only the header stamp
+    and the first status name are read from the CDR bytes), every queued message taken per
+    executor wake, and each message's DDS timestamps from its message info:
+    ``source_timestamp`` (the publisher's wall clock when it wrote it) and
+    ``received_timestamp`` (when this process's DDS layer received it, before any Python
+    queueing). Latencies are differences of these, one clock (CLOCK_REALTIME) on one machine:
+    the listener's own executor delays no longer enter them.
+
+    ``diag``: [(received_ns, stamp_ns, status-name prefix, source_ns)] of every
+    ``/diagnostics`` array except the estimators' (those are parsed and kept as the latest
+    ``{key: value}`` per prefix in ``est``); ``stamps[topic]``: {stamp: (source_ns,
+    received_ns)} of the first message per stamp; ``quiet(topic)``: a best-effort depth-1
+    subscription on a node that is never spun (it only makes a replay's
+    ``wait_for_subscribers`` count this process on that topic, at no cost)."""
+
+    def __init__(self, name="fdi_bench", depth=10000):
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node(name, context=self.ctx)
+        self.idle = Node(name + "_quiet", context=self.ctx)    # never spun
+        self.qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                              history=HistoryPolicy.KEEP_LAST)
+        self.qos_quiet = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                                    history=HistoryPolicy.KEEP_LAST)
+        self.lock = threading.Lock()
+        self.diag = []
+        self.est = {}
+        self.stamps = {}
+        self.subs = {}
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.cpu0 = os.times()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while not self._stop and self.ctx.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self._stop or not self.ctx.ok():
+                    return
+                raise
+
+    def _subscribe(self, topic, msg_type, handle):
+        holder = []
+
+        def cb(b, info):
+            handle(b, info)
+            sub = holder[0]
+            while True:                          # the rest of the queue in this wake
+                with sub.handle:
+                    r = sub.handle.take_message(sub.msg_type, True)
+                if r is None:
+                    return
+                handle(r[0], r[1])
+        holder.append(self.node.create_subscription(msg_type, topic, cb, self.qos, raw=True))
+        self.subs[topic] = holder[0]
+
+    def watch_diagnostics(self, topic="/diagnostics"):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from .cdr import parse_array
+        diag, est, lock = self.diag, self.est, self.lock
+
+        def handle(b, info):
+            p = peek_array(b)
+            if p is None:
+                return
+            st, name = p
+            pre = name.split(":", 1)[0]
+            if pre.endswith("estimator"):
+                arr = parse_array(b)
+                if arr and arr[2]:
+                    with lock:
+                        est[pre] = arr[2][0][4]
+                return
+            with lock:
+                diag.append((info["received_timestamp"], st, pre, info["source_timestamp"]))
+        self._subscribe(topic, DiagnosticArray, handle)
+
+    def watch_stamps(self, topic, msg_type):
+        d = self.stamps.setdefault(topic, {})
+        lock = self.lock
+
+        def handle(b, info):
+            st = peek_stamp(b)
+            if st is not None and st not in d:
+                with lock:
+                    d[st] = (info["source_timestamp"], info["received_timestamp"])
+        self._subscribe(topic, msg_type, handle)
+
+    def quiet(self, topic, msg_type):
+        self.idle.create_subscription(msg_type, topic, lambda m: None, self.qos_quiet)
+
+    def publishers(self, topic="/diagnostics") -> int:
+        return self.subs[topic].get_publisher_count()
+
+    def wait_for(self, pred, timeout, what):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if pred():
+                    return True
+            time.sleep(0.05)
+        raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+
+    def cpu_seconds(self) -> float:
+        """CPU [s] of this process (the listener's thread is nearly all of it) since start."""
+        t = os.times()
+        return (t.user - self.cpu0.user) + (t.system - self.cpu0.system)
+
+    def close(self):
+        import rclpy
+
+        self._stop = True
+        self.thread.join(5)
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            self.idle.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=self.ctx)
+
+
+class _Pipeline:
+    """Estimator + detector processes and a :class:`_RawListener` on their topics, the
+    measurements and the estimates. ``node_args``: extra ``--ros-args`` of both nodes
+    (e.g. ``-p sched_priority:=50``)."""
+
+    def __init__(self, tmp: str, backend: str = "numba", node_args=()):
+        from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
-        from ._common import stamp_ns
-        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        from .harness import NodeProcess
 
-        def on_meas(m):
-            self.arrivals.setdefault(stamp_ns(m.header.stamp), time.monotonic())
-        self.meas_sub = self.listener.node.create_subscription(JointState, "actuator/joint_states", on_meas, qos)
-        # also on the command topic, so that the replay can wait for listener + estimator on both
-        self.cmd_sub = self.listener.node.create_subscription(JointState, "actuator/speed_command",
-                                                              lambda m: None, qos)
-        self.procs = [NodeProcess("estimator", ["--params-file", str(self.pfile)], log_dir=tmp),
-                      NodeProcess("detector", ["--params-file", str(self.pfile)], log_dir=tmp)]
-        from .harness import status_values
+        _env()
+        self.pfile = _node_params(tmp, backend=backend)
+        self.tmp = tmp
+        self.listener = lis = _RawListener(name="fdi_bench")
+        lis.watch_diagnostics()
+        lis.watch_stamps("actuator/joint_states", JointState)
+        lis.watch_stamps("fdi/estimate", DiagnosticArray)
+        # on the command topic too (publication times; the replay waits for listener + estimator on both)
+        lis.watch_stamps("actuator/speed_command", JointState)
+        self.procs = [NodeProcess(k, ["--params-file", str(self.pfile), *node_args], log_dir=tmp, name=k)
+                      for k in ("estimator", "detector")]
 
         def ready():
             if any(p.poll() is not None for p in self.procs):
                 raise RuntimeError("a node exited: " + " | ".join(p.output()[-500:] for p in self.procs))
-            if self.listener.diag_sub.get_publisher_count() < 2:
-                return False
-            return any(int(status_values(s).get("estimate_subscribers", "0")) >= 1
-                       for _, _, s in self.listener.statuses("estimator: filter"))
-        self.listener.wait_for(ready, 60, "estimator and detector to start")
+            # the estimate's subscribers: the detector and this listener
+            return lis.publishers() >= 2 and lis.publishers("fdi/estimate") >= 1 and \
+                int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 2
+        lis.wait_for(ready, 60, "estimator and detector to start")
 
-    def replay(self, rate: float, bag: str = "set4", timeout: float = 60.0, wait_n: int = 1):
-        """Replay the bag once at ``rate``; returns (published stamps, {stamp: diag arrival})."""
+    def estimator_status(self) -> dict:
+        with self.listener.lock:
+            return dict(self.listener.est.get("estimator", {}))
+
+    def replay(self, rate: float, bag: str = "set4", timeout: float = 60.0, wait_n: int = 1, replay_args=()):
+        """Replay the bag once at ``rate``; returns (published stamps, {stamp: (detector's
+        source_ns, received_ns)} of the first detector status array per stamp)."""
         from ..bagio.actuator_bag import read_actuator_bag
         from ..paramfile import bag_path
         from .harness import NodeProcess
 
+        lis = self.listener
         path = Path(bag) if Path(str(bag)).exists() else bag_path(bag)
         data = read_actuator_bag(path)
         stamps = [int(s) for s in data.t0_ns + (data.t * 1e9).round().astype("int64")]
-        mark = len(self.listener.diagnostics)
-        self.arrivals.clear()
+        with lis.lock:
+            mark = len(lis.diag)
+            for d in lis.stamps.values():
+                d.clear()
         rp = NodeProcess("replay", ["-p", f"bag:={path}", "-p", f"rate:={float(rate)}",
-                                    "-p", f"wait_for_subscribers:={int(wait_n)}", "-p", "progress_period:=0.0"],
-                         log_dir=self.tmp)
+                                    "-p", f"wait_for_subscribers:={int(wait_n)}", "-p", "progress_period:=0.0",
+                                    *replay_args], log_dir=self.tmp)
         try:
             rp.wait(timeout + len(stamps) / (100.0 * rate))
         finally:
             rp.stop()
+        self.replay_output = rp.output()
         last = stamps[-1]
         seen = {}
 
         def have_last():
-            for arr, st, s in self.listener.statuses("detector: ", since=mark):
-                seen.setdefault(st, arr)
+            for rcv, st, pre, src in lis.diag[mark:]:
+                if pre == "detector":
+                    seen.setdefault(st, (src, rcv))
             return last in seen
         try:
-            self.listener.wait_for(have_last, 5.0, "the last sample's diagnostics")
+            lis.wait_for(have_last, 5.0, "the last sample's diagnostics")
         except TimeoutError:
             pass
         time.sleep(0.5)
-        have_last()
+        with lis.lock:
+            have_last()
         return stamps, seen
 
     def close(self):
@@ -183,58 +379,10 @@ def continuous_bag(path, seconds: float, sets=("set1", "set2", "set3", "set4")) 
     return n_total
 
 
-class _CompactListener:
-    """/diagnostics → [(arrival, stamp_ns, node prefix)] only; estimator statuses kept as
-    the latest values per prefix (for the readiness check)."""
-
-    def __init__(self, name="fdi_bench_compact"):
-        import threading
-
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        from ._common import stamp_ns
-        from .harness import Listener, status_values
-        # the harness listener's own /diagnostics store is not used (it would keep every message)
-        self.base = Listener(name=name, diagnostics_topic="/fdi_bench_unused")
-        self.lock = threading.Lock()
-        self.diag = []
-        self.est = {}
-        qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-
-        def on_diag(m):
-            now = time.monotonic()
-            st = m.status
-            if not st:
-                return
-            pre = st[0].name.split(":", 1)[0]
-            with self.lock:
-                if pre.endswith("estimator"):
-                    self.est[pre] = status_values(st[0])
-                else:
-                    self.diag.append((now, stamp_ns(m.header.stamp), pre))
-        self.sub = self.base.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, qos)
-
-    def wait_for(self, pred, timeout, what):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                if pred():
-                    return True
-            time.sleep(0.05)
-        raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
-
-    def publishers(self) -> int:
-        return self.sub.get_publisher_count()
-
-    def close(self):
-        self.base.close()
-
-
-def _node_params(tmp, qos_depth=None):
+def _node_params(tmp, qos_depth=None, backend="numba"):
     from ..paramfile import config_path, load_params
     from .harness import write_params_file
-    est = dict(load_params(config_path("ekf_nl"), "estimator"), backend="numba", diagnostics_period=1.0)
+    est = dict(load_params(config_path("ekf_nl"), "estimator"), backend=backend, diagnostics_period=1.0)
     det = load_params(config_path("detector_ekf_nl"), "detector")
     if qos_depth:
         est["qos_depth"] = det["qos_depth"] = int(qos_depth)
@@ -242,21 +390,31 @@ def _node_params(tmp, qos_depth=None):
 
 
 def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
-    """Ten namespaced estimator+detector pairs at 100 Hz each (see the module docstring)."""
+    """Ten namespaced estimator+detector pairs at 100 Hz each (see the module docstring).
+    FDI_BENCH_MULTI_SCHED_PRIORITY (default 0): ``sched_priority`` of every node and replay."""
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401  (loads the type support)
+    from sensor_msgs.msg import JointState
+
     from .harness import NodeProcess
     _env()
     seconds = 3.0 if quick else 30.0
+    prio = int(os.environ.get("FDI_BENCH_MULTI_SCHED_PRIORITY", "0"))
+    sched = ["-p", f"sched_priority:={prio}"] if prio else []
     bag = Path(tmp) / "cont"
     n = continuous_bag(bag, seconds)
     pfile = _node_params(tmp)
-    lis = _CompactListener()
+    lis = _RawListener(name="fdi_bench_multi")
+    lis.watch_diagnostics()
     nss = [f"act{i}" for i in range(pairs)]
+    for ns in nss:    # publication times of the measurements; the commands only counted as matched
+        lis.watch_stamps(f"/{ns}/actuator/joint_states", JointState)
+        lis.quiet(f"/{ns}/actuator/speed_command", JointState)
     procs = {}
     try:
         for ns in nss:
             for node in ("estimator", "detector"):
-                procs[f"{ns}/{node}"] = NodeProcess(node, ["--params-file", str(pfile), "-r", f"__ns:=/{ns}"],
-                                                    log_dir=tmp, name=f"{ns}_{node}")
+                procs[f"{ns}/{node}"] = NodeProcess(node, ["--params-file", str(pfile), "-r", f"__ns:=/{ns}",
+                                                           *sched], log_dir=tmp, name=f"{ns}_{node}")
 
         def ready():
             for k, p in procs.items():
@@ -264,10 +422,13 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                     raise RuntimeError(f"{k} exited: {p.output()[-500:]}")
             return all(int(lis.est.get(f"{ns}/estimator", {}).get("estimate_subscribers", "0")) >= 1
                        for ns in nss) and lis.publishers() >= 2 * pairs
-        lis.wait_for(ready, 120, f"{pairs} estimator+detector pairs to start")
-        mark = len(lis.diag)
-        reps = [NodeProcess("replay", ["-p", f"bag:={bag}", "-p", "rate:=1.0", "-p", "wait_for_subscribers:=1",
-                                       "-p", "progress_period:=0.0", "-r", f"__ns:=/{ns}"],
+        lis.wait_for(ready, 180, f"{pairs} estimator+detector pairs to start")
+        with lis.lock:
+            mark = len(lis.diag)
+        lis_cpu0 = lis.cpu_seconds()
+        # each replay waits for its estimator and this listener on both topics
+        reps = [NodeProcess("replay", ["-p", f"bag:={bag}", "-p", "rate:=1.0", "-p", "wait_for_subscribers:=2",
+                                       "-p", "progress_period:=0.0", "-r", f"__ns:=/{ns}", *sched],
                             log_dir=tmp, name=f"{ns}_replay") for ns in nss]
         cpu0 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
         m0, w0 = machine_cpu(), time.monotonic()   # replays: CPU from their start (just now)
@@ -282,28 +443,33 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                     except OSError:
                         pass
             time.sleep(0.5)
+        rep_rc = [r.poll() for r in reps]
+        for r in reps:
+            r.stop()
         cpu1 = {k: cpu_seconds(p.proc.pid) for k, p in procs.items()}
         m1, w1 = machine_cpu(), time.monotonic()
         load1 = loadavg()
+        lis_cpu = lis.cpu_seconds() - lis_cpu0
         last = (n - 1) * 10_000_000
 
         def all_last():
-            got = {pre for _, st, pre in lis.diag[mark:] if st == last}
+            got = {pre for _, st, pre, _ in lis.diag[mark:] if st == last}
             return all(f"{ns}/detector" in got for ns in nss)
-        # let this listener drain its queue (until nothing new for 5 s, at most 120 s); the
-        # estimators' statuses (every 1 s, with their own received/processed counters)
-        # published after the replays' end arrive behind the detectors' diagnostics
-        prev, still, t_drain = -1, 0, time.monotonic() + 120
-        while time.monotonic() < t_drain and still < 5:
-            time.sleep(1.0)
-            with lis.lock:
-                cur = len(lis.diag)
-            still = still + 1 if cur == prev else 0
-            prev = cur
+        # wait until every pair's last diagnosis is in (at most 60 s); the nodes were stopped
+        # from being measured above, their output still arrives
+        try:
+            lis.wait_for(all_last, 60, "every pair's last diagnosis")
+        except TimeoutError:
+            pass
+        # then one more estimator status per pair (every 1 s) with its final counters
+        t_st = time.monotonic() + 2.5
+        while time.monotonic() < t_st:
+            time.sleep(0.1)
         drain_s = time.monotonic() - w1
         with lis.lock:
             rows = list(lis.diag[mark:])
             est_end = {ns: dict(lis.est.get(f"{ns}/estimator", {})) for ns in nss}
+            meas = {ns: dict(lis.stamps[f"/{ns}/actuator/joint_states"]) for ns in nss}
     finally:
         for p in procs.values():
             p.stop()
@@ -312,35 +478,45 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     per_pair = []
     published = {k * 10_000_000 for k in range(n)}   # (STALE statuses carry other stamps)
     for ns in nss:
-        mine = sorted((st, arr) for arr, st, pre in rows if pre == f"{ns}/detector" and st in published)
-        stamps = {st for st, _ in mine}
-        if mine:
-            s0, a0 = min(mine)
-            lag = [(arr - a0) - (st - s0) / 1e9 for st, arr in mine]
-            q = len(lag) // 10 or 1
-            lag_first, lag_last = statistics.median(lag[:q]), statistics.median(lag[-q:])
-            lag_max = max(lag)
+        first = {}
+        for rcv, st, pre, src in rows:
+            if pre == f"{ns}/detector" and st in published:
+                first.setdefault(st, src)
+        ms = meas[ns]
+        # latency of each diagnosis: the detector's publication of /diagnostics (DDS source
+        # timestamp) after the replay's publication of the measurement, in stamp order
+        lat = [(first[s] - ms[s][0]) / 1e6 for s in sorted(first) if s in ms]
+        if lat:
+            q = len(lat) // 10 or 1
+            srt = sorted(lat)
+            lat_med, lat_p99, lat_max = statistics.median(lat), _pct(srt, 0.99), srt[-1]
+            lag_first, lag_last = statistics.median(lat[:q]), statistics.median(lat[-q:])
         else:
-            lag_first = lag_last = lag_max = float("nan")
+            lat_med = lat_p99 = lat_max = lag_first = lag_last = float("nan")
         est_cpu = (cpu1[f"{ns}/estimator"] - cpu0[f"{ns}/estimator"]) / wall
         det_cpu = (cpu1[f"{ns}/detector"] - cpu0[f"{ns}/detector"]) / wall
         ev = est_end[ns]
         e_proc = int(ev.get("processed", "0"))
         e_meas = int(ev.get("measurements", "0"))
         e_pend = int(ev.get("pending", "0"))
-        # behind: the estimator's latest own count is short of the replayed samples, or the
-        # detector's diagnostics never arrived for every sample
-        behind = e_proc < n - 100 or len(stamps) < n
-        per_pair.append({"ns": ns, "published": n, "diagnosed": len(stamps),
+        # behind: a sample never diagnosed, or a backlog that grew over the run (the last
+        # tenth's diagnoses more than 100 ms later after their measurements than the first
+        # tenth's: the pair processed less than 100 samples/s); a constant delay is not
+        # falling behind and is reported as the latency
+        behind = len(first) < n or not (lag_last - lag_first <= 100.0)
+        per_pair.append({"ns": ns, "published": n, "measurements_seen": len(ms), "diagnosed": len(first),
                          "estimator_received": e_meas, "estimator_processed": e_proc,
-                         "estimator_pending": e_pend,
+                         "estimator_pending": e_pend, "estimator_scheduling": ev.get("scheduling", "?"),
                          "replay_cpu_percent": 100 * (rep_cpu[ns]) / wall,
                          "estimator_cpu_percent": 100 * est_cpu, "detector_cpu_percent": 100 * det_cpu,
-                         "lag_ms_first_tenth": 1e3 * lag_first, "lag_ms_last_tenth": 1e3 * lag_last,
-                         "lag_ms_max": 1e3 * lag_max, "falls_behind": bool(behind)})
+                         "latency_ms_median": lat_med, "latency_ms_p99": lat_p99, "latency_ms_max": lat_max,
+                         "lag_ms_first_tenth": lag_first, "lag_ms_last_tenth": lag_last,
+                         "falls_behind": bool(behind)})
     busy = (m1[0] - m0[0]) / max(m1[1] - m0[1], 1)
     return {"name": "pipeline_multi", "pairs": pairs, "bag_seconds": seconds, "rate_hz": 100.0,
+            "sched_priority": prio, "replay_exit_codes": rep_rc,
             "wall_s": wall, "listener_drain_s": drain_s, "pairs_detail": per_pair,
+            "listener_cpu_percent": 100 * lis_cpu / wall,
             "nodes_cpu_percent_total": sum(r["estimator_cpu_percent"] + r["detector_cpu_percent"] for r in per_pair),
             "replays_cpu_percent_total": sum(r["replay_cpu_percent"] for r in per_pair),
             "estimator_cpu_percent_median": statistics.median(r["estimator_cpu_percent"] for r in per_pair),
@@ -366,7 +542,8 @@ def run_memory(tmp: str, quick: bool) -> dict:
     max_unacked = int(os.environ.get("FDI_BENCH_MEMORY_MAX_UNACKED", "500"))
     pace = os.environ.get("FDI_BENCH_MEMORY_PACE", "fdi/estimate")
     pfile = _node_params(tmp, qos_depth=depth)
-    lis = _CompactListener()
+    lis = _RawListener(name="fdi_bench_memory")
+    lis.watch_diagnostics()
     procs = {k: NodeProcess(k, ["--params-file", str(pfile)], log_dir=tmp, name=k)
              for k in ("estimator", "detector")}
     samples = []
@@ -394,7 +571,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
             with lis.lock:   # bag stamps only (STALE statuses carry the wall clock)
                 new = lis.diag[seen:]
             seen += len(new)
-            done += sum(1 for _, st, _ in new if st < seg_ns)
+            done += sum(1 for _, st, _, _ in new if st < seg_ns)
             samples.append((time.monotonic() - t0, {k: rss_mb(p.proc.pid) for k, p in allp.items()}, done))
             if done >= need:
                 break
@@ -461,58 +638,121 @@ def run(name: str, quick: bool) -> dict:
             pl.close()
 
 
-def _latency_stats(stamps, seen, arrivals) -> dict:
-    lat = sorted((seen[s] - arrivals[s]) * 1e3 for s in stamps if s in seen and s in arrivals)
-    if not lat:
-        return {"samples": 0, "published": len(stamps)}
+def _pct(lat, q):
+    return lat[min(len(lat) - 1, int(round(q * (len(lat) - 1))))]
 
-    def pct(q):
-        return lat[min(len(lat) - 1, int(round(q * (len(lat) - 1))))]
-    return {"samples": len(lat), "published": len(stamps), "latency_ms_median": statistics.median(lat),
-            "latency_ms_p90": pct(0.90), "latency_ms_p99": pct(0.99), "latency_ms_max": lat[-1],
-            "latency_ms_min": lat[0]}
+
+def _latency_stats(stamps, seen, meas, est, cmd=None) -> dict:
+    """From each measurement's publication (the replay's DDS source timestamp) to the
+    detector's publication of its ``/diagnostics`` (source timestamp) and to that array's
+    arrival at the listener (received timestamp), [ms]; the two hops' medians on the way."""
+    to_pub, to_arr, hop_est, hop_det, dds, gap = [], [], [], [], [], []
+    cmd = cmd or {}
+    for s in stamps:
+        if s in seen and s in meas:
+            t0 = meas[s][0]
+            if s in cmd:
+                gap.append((cmd[s][0] - t0) / 1e6)
+            src, rcv = seen[s]
+            to_pub.append((src - t0) / 1e6)
+            to_arr.append((rcv - t0) / 1e6)
+            dds.append((meas[s][1] - t0) / 1e6)
+            if s in est:
+                hop_est.append((est[s][0] - t0) / 1e6)
+                hop_det.append((src - est[s][0]) / 1e6)
+    if not to_arr:
+        return {"samples": 0, "published": len(stamps)}
+    out = {"samples": len(to_arr), "published": len(stamps)}
+    for key, lat in (("latency_ms", to_arr), ("to_publication_ms", to_pub)):
+        lat.sort()
+        out.update({f"{key}_median": statistics.median(lat), f"{key}_p90": _pct(lat, 0.90),
+                    f"{key}_p99": _pct(lat, 0.99), f"{key}_max": lat[-1], f"{key}_min": lat[0]})
+    out["within_2ms_percent"] = 100.0 * sum(1 for x in to_arr if x <= 2.0) / len(to_arr)
+    for key, lat in (("estimator_hop_ms", hop_est), ("detector_hop_ms", hop_det), ("dds_hop_ms", dds),
+                     ("command_after_ms", gap)):
+        if lat:
+            lat.sort()
+            out[key + "_median"] = statistics.median(lat)
+            out[key + "_p99"] = _pct(lat, 0.99)
+    return out
+
+
+#: the node set-ups ``pipeline_latency`` compares (FDI_BENCH_LATENCY_VARIANTS, comma-separated):
+#: ``single`` the nodes as they were before the lean executor and raw CDR became the defaults
+#: (``executor:=single raw_cdr:=false``: rclpy's SingleThreadedExecutor, typed messages);
+#: ``shipped`` the nodes' defaults; ``fifo`` the defaults with every process of the measured
+#: path (replay, estimator, detector and the listener) under SCHED_FIFO 50
+#: (``sched_priority:=50``)
+LATENCY_VARIANTS = {
+    "single": (0, ["-p", "executor:=single", "-p", "raw_cdr:=false"]),
+    "shipped": (0, []),
+    "fifo": (50, []),
+}
 
 
 def run_latency(quick: bool) -> dict:
     """Latency at 1x (100 Hz) over a continuous bag (20 s, 2,000 measurements; quick: set4),
-    ``rounds`` times, each in a fresh pipeline; the replay waits for the listener and the
-    estimator (2 subscribers) so no early sample is lost. (rclpy's experimental
-    EventsExecutor was tried in place of the SingleThreadedExecutor: the nodes did not come
-    up within 60 s and used a full core each, so it is not offered.)"""
-    rounds = 1 if quick else 2
-    out = {"name": "pipeline_latency", "rounds": rounds, "executors": {}}
+    per variant (``LATENCY_VARIANTS``) ``rounds`` times (FDI_BENCH_LATENCY_ROUNDS, default
+    2), each in a fresh pipeline, the variants interleaved round by round so that a load
+    change hits them alike; the replay waits for the listener and the estimator (2
+    subscribers) so no early sample is lost. (rclpy's experimental EventsExecutor was tried
+    in place of the SingleThreadedExecutor: the nodes did not come up within 60 s and used a
+    full core each, so it is not offered.)"""
+    rounds = 1 if quick else int(os.environ.get("FDI_BENCH_LATENCY_ROUNDS", "2"))
+    names = [v.strip() for v in os.environ.get("FDI_BENCH_LATENCY_VARIANTS",
+                                               ",".join(LATENCY_VARIANTS)).split(",") if v.strip()]
+    for v in names:
+        if v not in LATENCY_VARIANTS:
+            raise SystemExit(f"FDI_BENCH_LATENCY_VARIANTS: unknown variant {v!r} "
+                             f"(known: {', '.join(LATENCY_VARIANTS)})")
+    out = {"name": "pipeline_latency", "rounds": rounds, "variants": {}}
     with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
         bag = "set4"
         if not quick:
             bag = str(Path(tmp) / "cont")
             continuous_bag(bag, 20.0)
         for rnd in range(rounds):
-            for ex in ("single",):
-                pl = _Pipeline(tmp)
+            for v in names:
+                prio, extra = LATENCY_VARIANTS[v]
+                sched = ["-p", f"sched_priority:={prio}"] if prio else []
+                pl = _Pipeline(tmp, node_args=sched + extra)
+                own = set_sched(prio) if prio else None      # the listener's threads
                 try:
                     load = loadavg()
-                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2)
-                    st = _latency_stats(stamps, seen, pl.arrivals)
+                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2, replay_args=sched)
+                    lis = pl.listener
+                    with lis.lock:
+                        meas = dict(lis.stamps["actuator/joint_states"])
+                        est = dict(lis.stamps["fdi/estimate"])
+                        cmd = dict(lis.stamps["actuator/speed_command"])
+                    st = _latency_stats(stamps, seen, meas, est, cmd)
                     st["loadavg"] = load
+                    st["loadavg_end"] = loadavg()
                     # the filter's own share: the estimator's compute time per step (its status)
-                    from .harness import status_values
-                    es = pl.listener.statuses("estimator: filter")
-                    if es:
-                        v = status_values(es[-1][2])
-                        st["estimator_compute_ms_mean"] = float(v.get("compute_ms_mean", "nan"))
-                        st["estimator_compute_ms_max"] = float(v.get("compute_ms_max", "nan"))
-                    out["executors"].setdefault(ex, []).append(st)
+                    ev = pl.estimator_status()
+                    st["estimator_compute_ms_mean"] = float(ev.get("compute_ms_mean", "nan"))
+                    st["estimator_compute_ms_max"] = float(ev.get("compute_ms_max", "nan"))
+                    st["estimator_scheduling"] = ev.get("scheduling", "?")
+                    st["listener_scheduling"] = own or "normal scheduler"
+                    out["variants"].setdefault(v, []).append(st)
                 finally:
+                    if prio:
+                        set_sched(0)
                     pl.close()
-    # headline: the default executor's figures (median over rounds of each statistic)
-    for ex, runs in out["executors"].items():
+    # per variant: the median over rounds of each statistic
+    for v, runs in out["variants"].items():
         ok = [r for r in runs if r.get("samples")]
-        for k in ("latency_ms_median", "latency_ms_p90", "latency_ms_p99", "latency_ms_max"):
+        summ = {}
+        for k in ("latency_ms_median", "latency_ms_p90", "latency_ms_p99", "latency_ms_max",
+                  "to_publication_ms_median", "to_publication_ms_p99"):
             if ok:
-                out.setdefault(ex + "_summary", {})[k] = statistics.median(r[k] for r in ok)
-    d = out.get("single_summary", {})
-    out.update({k: v for k, v in d.items()})
-    out["samples"] = sum(r.get("samples", 0) for r in out["executors"].get("single", []))
+                summ[k] = statistics.median(r[k] for r in ok)
+        summ["p99_le_2ms_rounds"] = sum(1 for r in ok if r["latency_ms_p99"] <= 2.0)
+        summ["rounds_with_samples"] = len(ok)
+        out[v + "_summary"] = summ
+    d = out.get(names[0] + "_summary", {})
+    out.update({k: v for k, v in d.items() if k.startswith("latency_ms")})
+    out["samples"] = sum(r.get("samples", 0) for runs in out["variants"].values() for r in runs)
     return out
 
 
@@ -522,20 +762,23 @@ def print_result(r: dict) -> None:
         print(f"{n:<16} not implemented")
     elif n == "pipeline_multi":
         for p in r["pairs_detail"]:
-            print(f"{n:<16} /{p['ns']}: estimator received/processed {p['estimator_received']}/"
-                  f"{p['estimator_processed']} of {p['published']} (its latest status), detector "
-                  f"diagnosed {p['diagnosed']}; CPU estimator {p['estimator_cpu_percent']:.1f} % detector "
-                  f"{p['detector_cpu_percent']:.1f} % replay {p['replay_cpu_percent']:.1f} % of a core; "
-                  f"listener-seen lag first/last tenth {p['lag_ms_first_tenth']:.1f}/"
-                  f"{p['lag_ms_last_tenth']:.1f} ms (max {p['lag_ms_max']:.1f})"
-                  f"{' FALLS BEHIND' if p['falls_behind'] else ''}")
-        print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s: nodes use "
+            print(f"{n:<16} /{p['ns']}: diagnosed {p['diagnosed']} of {p['published']} published "
+                  f"(estimator's own counters: received {p['estimator_received']}, processed "
+                  f"{p['estimator_processed']}, pending {p['estimator_pending']}); latency measurement "
+                  f"published -> /diagnostics published median {p['latency_ms_median']:.2f} ms, p99 "
+                  f"{p['latency_ms_p99']:.2f}, max {p['latency_ms_max']:.1f}; first/last tenth "
+                  f"{p['lag_ms_first_tenth']:.2f}/{p['lag_ms_last_tenth']:.2f} ms; CPU estimator "
+                  f"{p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % replay "
+                  f"{p['replay_cpu_percent']:.1f} % of a core{' FALLS BEHIND' if p['falls_behind'] else ''}")
+        print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s"
+              f"{' (SCHED_FIFO %d)' % r['sched_priority'] if r.get('sched_priority') else ''}: nodes use "
               f"{r['nodes_cpu_percent_total']:.0f} % of one core in total (median estimator "
               f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %), "
-              f"the ten replays {r['replays_cpu_percent_total']:.0f} %; "
-              f"machine busy {r['machine_busy_percent_of_all_cores']:.0f} % of {r['cores']} cores (all users); "
-              f"load {r['loadavg_start']} -> {r['loadavg_end']}; listener drained {r['listener_drain_s']:.0f} s "
-              f"after the end; {'some pair falls behind' if r['any_falls_behind'] else 'no pair falls behind'}")
+              f"the ten replays {r['replays_cpu_percent_total']:.0f} %, the listener "
+              f"{r['listener_cpu_percent']:.0f} %; machine busy {r['machine_busy_percent_of_all_cores']:.0f} % "
+              f"of {r['cores']} cores (all users); load {r['loadavg_start']} -> {r['loadavg_end']}; "
+              f"last diagnoses in {r['listener_drain_s']:.1f} s after the replays' end; "
+              f"{'some pair falls behind' if r['any_falls_behind'] else 'no pair falls behind'}")
     elif n == "pipeline_memory":
         print(f"{n:<16} {r['bag_seconds_processed']:.0f} of {r['bag_seconds_target']:.0f} s bag time "
               f"({r['samples_diagnosed']}/{r['samples_target']} samples) at {r['rate_x']:g}x in "
@@ -555,17 +798,35 @@ def print_result(r: dict) -> None:
             print(f"{n:<16} {row['measurements_per_s']:>7,.0f} measurements/s: diagnosed "
                   f"{row['diagnosed']}/{row['published']}")
         print(f"{n:<16} highest lossless rate {r['max_lossless_measurements_per_s']:,.0f} measurements/s")
-    elif n == "pipeline_latency" and "executors" in r:
-        for ex, runs in r["executors"].items():
+    elif n == "pipeline_latency" and "variants" in r:
+        for v, runs in r["variants"].items():
             for i, x in enumerate(runs):
                 if not x.get("samples"):
-                    print(f"{n:<16} executor {ex:<6} round {i + 1}: no samples")
+                    print(f"{n:<16} {v:<8} round {i + 1}: no samples")
                     continue
-                print(f"{n:<16} executor {ex:<6} round {i + 1}: 100 Hz latency measurement -> /diagnostics "
-                      f"median {x['latency_ms_median']:.2f} ms, p90 {x['latency_ms_p90']:.2f}, "
-                      f"p99 {x['latency_ms_p99']:.2f}, max {x['latency_ms_max']:.2f} ms "
-                      f"({x['samples']}/{x['published']} samples; load {x['loadavg']}); EKF step in the "
-                      f"estimator mean {x.get('estimator_compute_ms_mean', float('nan')):.3f} ms, max "
-                      f"{x.get('estimator_compute_ms_max', float('nan')):.3f} ms")
+                print(f"{n:<16} {v:<8} round {i + 1}: 100 Hz, measurement published -> /diagnostics "
+                      f"received: median {x['latency_ms_median']:.2f} ms, p90 {x['latency_ms_p90']:.2f}, "
+                      f"p99 {x['latency_ms_p99']:.2f}, max {x['latency_ms_max']:.2f} (min "
+                      f"{x['latency_ms_min']:.2f}; {x['within_2ms_percent']:.1f} % <= 2 ms); -> /diagnostics "
+                      f"published: median {x['to_publication_ms_median']:.2f}, p99 "
+                      f"{x['to_publication_ms_p99']:.2f}, max {x['to_publication_ms_max']:.2f} ms "
+                      f"({x['samples']}/{x['published']} samples; load {x['loadavg']} -> {x['loadavg_end']})")
+                print(f"{n:<16} {v:<8} round {i + 1}: hops (median/p99 ms): command of the stamp published "
+                      f"{x.get('command_after_ms_median', float('nan')):.3f}/{x.get('command_after_ms_p99', float('nan')):.3f} "
+                      f"after the measurement, DDS to a subscriber "
+                      f"{x.get('dds_hop_ms_median', float('nan')):.3f}/{x.get('dds_hop_ms_p99', float('nan')):.3f}, "
+                      f"measurement -> estimate published {x.get('estimator_hop_ms_median', float('nan')):.3f}/"
+                      f"{x.get('estimator_hop_ms_p99', float('nan')):.3f}, estimate -> /diagnostics published "
+                      f"{x.get('detector_hop_ms_median', float('nan')):.3f}/"
+                      f"{x.get('detector_hop_ms_p99', float('nan')):.3f}; EKF step in the estimator mean "
+                      f"{x['estimator_compute_ms_mean']:.3f} ms, max {x['estimator_compute_ms_max']:.3f}; "
+                      f"scheduling: nodes {x['estimator_scheduling']}, listener {x['listener_scheduling']}")
+        for v in r["variants"]:
+            sm = r.get(v + "_summary", {})
+            if "latency_ms_p99" in sm:
+                print(f"{n:<16} {v:<8} median of {sm['rounds_with_samples']} rounds: median "
+                      f"{sm['latency_ms_median']:.2f} ms, p99 {sm['latency_ms_p99']:.2f} ms, max "
+                      f"{sm['latency_ms_max']:.2f} ms; p99 <= 2 ms in {sm['p99_le_2ms_rounds']}/"
+                      f"{sm['rounds_with_samples']} rounds")
     else:
         print(f"{n:<16} no samples")
