@@ -956,8 +956,8 @@ def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx
     return nis, finite
 
 
-#: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS``)
-_NQ = len(aj.SOFT_PARAMS)
+#: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS`` + derived)
+_NQ = aj.NQ
 
 
 @njit(cache=True, nogil=True)

@@ -3,7 +3,9 @@
 The functions mirror :class:`~fdi_ros.models.actuator.SoftActuator` ``f`` and ``jacobians``
 expression by expression (same operation order, no fastmath), on scalars and preallocated
 arrays, so the fast estimator (:mod:`fdi_ros.estimation.fast`) computes what the plain NumPy
-path computes up to the last-bit differences of ``tanh`` and of summation order. The
+path computes up to the last-bit differences of ``tanh`` and of summation order (the
+right-hand side's anti-windup gate takes its logistics from two ``exp`` instead of three
+``tanh``, :func:`aw_gate_g`: the same function, rounded differently). The
 physical parameters travel as one float array in the order of :data:`SOFT_PARAMS`
 (:func:`soft_param_array`). The linear model needs no compiled closed form: its constant
 ``A``, ``Bp``, ``Bu`` are passed as arrays. This module imports numba; callers check
@@ -36,9 +38,18 @@ SOFT_PARAMS = ("Kr", "taui", "imax", "kg", "dg", "N", "Kq", "bm", "Qcm", "vsmoot
                "Qcl", "Jl", "tauf", "antiwindup", "aw_di", "aw_de")
 
 
+#: length of the packed parameter array: :data:`SOFT_PARAMS`, then the derived constant
+#: ``exp(imax/aw_di)`` of :func:`aw_gate_g` (``inf`` when it overflows: the tanh form is used)
+NQ = len(SOFT_PARAMS) + 1
+
+
 def soft_param_array(params) -> np.ndarray:
-    """The :class:`ActuatorParams` values in :data:`SOFT_PARAMS` order."""
-    return np.array([float(getattr(params, k)) for k in SOFT_PARAMS], float)
+    """The :class:`ActuatorParams` values in :data:`SOFT_PARAMS` order, then the derived
+    constant ``exp(imax/aw_di)`` (slot 17, read by :func:`aw_gate_g`)."""
+    q = [float(getattr(params, k)) for k in SOFT_PARAMS]
+    r = q[2] / q[15]
+    q.append(math.exp(r) if r < 700.0 else math.inf)
+    return np.array(q, float)
 
 
 @njit(cache=True, nogil=True)
@@ -63,6 +74,34 @@ def aw_gate(q, i_ref, e):
 
 
 @njit(cache=True, nogil=True)
+def aw_gate_g(q, i_ref, e):
+    """:func:`aw_gate`'s ``g`` alone (the right-hand side needs no partials), with two
+    ``exp`` instead of three ``tanh``: ``L(v) = 0.5·(1 + tanh(v/2)) = 1/(1 + e^{−v})``, and
+    both current logistics share one exponential, ``e^{∓(i_ref ∓ imax)/aw_di} =
+    c·e^{∓i_ref/aw_di}`` with the constant ``c = e^{imax/aw_di}`` (``q[17]``). The
+    exponential taken is that of ``−|i_ref|/aw_di`` (≤ 1: no overflow; it underflows to 0
+    where the far logistic is 0). Equal to the tanh form up to rounding (a few ulp; the
+    RK4 step of ``fast.py`` moved by ≤ 5e-17 of each state's range on the shipped bags);
+    the tanh form when ``c`` overflows (``imax/aw_di ≥ 700``)."""
+    c = q[17]
+    if not c < math.inf:
+        return aw_gate(q, i_ref, e)[0]
+    aw = q[14]
+    wi = q[15]
+    we = q[16]
+    if i_ref >= 0.0:
+        E = math.exp(-i_ref / wi)
+        Lp = 1.0 / (1.0 + c * E)          # L((i_ref − imax)/wi)
+        Ln = E / (E + c)                  # L((−i_ref − imax)/wi)
+    else:
+        E = math.exp(i_ref / wi)
+        Ln = 1.0 / (1.0 + c * E)
+        Lp = E / (E + c)
+    Le = 1.0 / (1.0 + math.exp(-e / we))
+    return aw * (Lp * Le + Ln * (1.0 - Le))
+
+
+@njit(cache=True, nogil=True)
 def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     """Soft model ``f`` on scalars with ``f_a = p0``, ``Q_l = p2``: the six derivatives."""
     Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, vs, Jm, Qcl, Jl, tauf = (
@@ -70,7 +109,7 @@ def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     e = n_f - n_m
     i_ref = Kr * (e + i2 / taui) + p0
     i_m = imax * math.tanh(i_ref / imax)
-    g = aw_gate(q, i_ref, e)[0]
+    g = aw_gate_g(q, i_ref, e)
     Qg = kg * (s0 - s_l) + dg * (n_m / N - n_l)
     dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m / vs) - Qg / N) / Jm
     dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l / vs)) / Jl
