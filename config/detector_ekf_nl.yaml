@@ -3,8 +3,8 @@
 # rules: detector_rules
 # runs: 400 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, seeds 2000..2009, 40 variants per set and family)
 # margin: 0.1
-# max statistic: {'actuator_current': 1.9165, 'position_sensor': 2.1046}
-# worst run: {'actuator_current': 'set4_cal2024_nofault', 'position_sensor': 'set4_cal1024_nofault'}
+# max statistic: {'actuator_current': 0.8433, 'position_sensor': 2.1046}
+# worst run: {'actuator_current': 'set3_cal1007_nofault', 'position_sensor': 'set4_cal1024_nofault'}
 /**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
@@ -16,16 +16,19 @@
       param: f_a
       label: actuator current
       unit: A
-      rule: threshold
-      on_count: 3
+      rule: load_baseline
+      on_count: 2
       off_count: 3
       warn_fraction: 0.8
-      C: 2.1081
+      C: 0.9276
       direction: 1
       hold: 3
       step_gate_param: n_f
       step_gate: 20.0
       step_hold: 5
+      tau: 0.2
+      load_margin: 1.0
+      load_clear: 0.5
       nis_gate: 20.0
       warmup: 0.1
     position_sensor:

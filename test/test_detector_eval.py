@@ -53,6 +53,45 @@ def test_one_sided_rebase_ignores_changes_of_the_other_sign():
     assert st[4].statistic == pytest.approx(-3.0)
 
 
+def _load_baseline(**kw):
+    d = {"rule": "load_baseline", "C": 1.0, "direction": 1, "tau": 0.0, "load_margin": 1.0,
+         "load_clear": 0.5, "on_count": 2, "off_count": 2, "warmup": 0.0}
+    d.update(kw)
+    return FaultRule.from_dict("actuator_current", d)
+
+
+def test_load_baseline_ignores_the_load_and_its_removal_but_finds_a_fault_after_it():
+    # f_a: 0, a load pulls it to −5 (load believed present, statistic 0), the load's removal
+    # brings it back to 0 (a positive step: no alarm), then a +2 A current fault: alarm after
+    # two samples above b + C, onset at the second
+    r = _load_baseline()
+    means = [0, 0, -5, -5, -5, -0.2, 0, 0, 2, 2, 2, 2]
+    st = _feed(r, means, sigmas=[9.0] * len(means))   # in amperes: σ plays no part
+    assert [s.active for s in st] == [False] * 9 + [True, True, True]
+    assert st[9].onset == pytest.approx(0.09)
+    assert [s.statistic for s in st[2:5]] == [0.0, 0.0, 0.0]
+    assert st[6].statistic == pytest.approx(0.0) and st[9].statistic == pytest.approx(2.0)
+    assert st[9].threshold == 1.0 and "actuator current fault detected" in st[9].message
+
+
+def test_load_baseline_follows_slow_drift_and_holds_the_baseline_while_in_alarm():
+    # tau = 0.1 s at T = 0.01 s: the baseline moves 10 % of the difference per sample, so a
+    # slow drift of 0.05 A/sample stays within C; a step of 3 A raises the alarm and, the
+    # baseline being frozen while it is raised, it is still raised 30 samples later
+    r = _load_baseline(tau=0.1)
+    drift = [0.05 * k for k in range(40)]
+    st = _feed(r, drift)
+    assert not any(s.active for s in st) and max(s.statistic for s in st) < 1.0
+    st = _feed(r, drift + [drift[-1] + 3.0] * 30)
+    assert st[41].active and st[-1].active and st[-1].statistic == pytest.approx(3.0, abs=0.5)
+
+
+def test_load_baseline_with_negative_direction_mirrors_the_signs():
+    r = _load_baseline(direction=-1)
+    st = _feed(r, [0, 0, 5, 5, 0, 0, -2, -2, -2])   # a load of the other sign, then a −2 fault
+    assert [s.active for s in st] == [False] * 7 + [True, True]
+
+
 def test_cusum_accumulates_small_persistent_shift():
     r = FaultRule.from_dict("position_sensor", {"rule": "cusum", "k": 0.5, "h": 3.0, "warmup": 0.0})
     st = _feed(r, [0, 0] + [1.0] * 10)
@@ -113,6 +152,10 @@ def test_invalid_estimate_gives_error_status_not_crash():
     ({"faults": ["actuator_current"], "actuator_current.C": 2, "actuator_current.rule": "magic"}, "rule"),
     ({"faults": ["actuator_current"], "actuator_current.C": 2, "actuator_current.colour": 1}, "unknown"),
     ({"faults": "actuator_current"}, "faults:"),
+    ({"faults": ["actuator_current"], "actuator_current.rule": "load_baseline",
+      "actuator_current.C": 1.0}, "actuator_current.direction"),
+    ({"faults": ["actuator_current"], "actuator_current.rule": "load_baseline", "actuator_current.C": 1.0,
+      "actuator_current.direction": 1, "actuator_current.load_margin": -1}, "actuator_current.load_margin"),
 ])
 def test_detector_config_errors(params, needle):
     with pytest.raises(DetectorConfigError, match=needle):
@@ -201,3 +244,14 @@ def test_calibrate_drops_a_command_gate_the_estimator_cannot_feed():
     assert cal_l[0].step_gate == 0.0 and "n_f" in info_l["notes"][0]
     cal_nl, info_nl = calibrate(load_estimator("ekf_nl"), rules, data)
     assert cal_nl[0].step_gate == 20.0 and cal_nl[0].step_hold == 8 and not info_nl["notes"]
+
+
+def test_calibrated_yaml_round_trips_the_load_baseline_rule():
+    """What ``fdi calibrate`` writes for a load_baseline rule loads back to the same rule."""
+    import yaml
+    from fdi_ros.detection.calibrate import detector_yaml
+    r = _load_baseline(C=0.93, tau=0.2, load_margin=1.5, load_clear=0.4, nis_gate=20.0, hold=3,
+                       step_gate_param="n_f", step_gate=20.0, step_hold=5)
+    params = yaml.safe_load(detector_yaml([r]))["/**/detector"]["ros__parameters"]
+    (back,) = rules_from_params(params)
+    assert back == r

@@ -22,6 +22,7 @@ DEFAULT_RULES = {
     "threshold": {},
     "rebase": {"nis_gate": 40.0, "hold": 3, "tau": 0.0},
     "cusum": {"k": 0.5},
+    "load_baseline": {"tau": 0.2, "load_margin": 1.0, "load_clear": 0.5, "direction": 1},
 }
 
 
@@ -90,7 +91,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
     for r in rules:
         sec = {"param": r.param, "label": r.label, "unit": r.unit, "rule": r.rule,
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
-        if r.rule in ("threshold", "rebase"):
+        if r.rule in ("threshold", "rebase", "load_baseline"):
             sec["C"] = round(float(r.C), 4)
         sec["direction"] = r.direction
         sec["hold"] = r.hold
@@ -101,6 +102,10 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
             sec.update(k=r.k, h=round(float(r.h), 4))
         if r.rule == "rebase":
             sec.update(nis_gate=r.nis_gate, tau=r.tau)
+        elif r.rule == "load_baseline":
+            sec.update(tau=r.tau, load_margin=r.load_margin, load_clear=r.load_clear)
+            if r.nis_gate:
+                sec["nis_gate"] = r.nis_gate
         elif r.nis_gate:
             sec["nis_gate"] = r.nis_gate
         sec["warmup"] = r.warmup

@@ -15,6 +15,17 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   the estimator's fault model could not explain (an unmodelled load step, a reference step
   into saturation: NIS far above its χ² band) is absorbed into the baseline instead of
   raising an alarm; a fault that the model explains (moderate NIS) is not.
+- ``load_baseline`` (load-aware level test, in the parameter's own units): alarm while
+  ``direction·(θ̂_i − b_i) > C_i``. The baseline b_i follows θ̂_i slowly (time constant
+  ``tau``) while no load is believed present, and is frozen while an alarm is raised. A load
+  is believed present from the sample where ``direction·(θ̂_i − b_i) < −load_margin`` until
+  it rises back above ``−load_clear·load_margin``; meanwhile b_i is frozen and the statistic
+  is 0. Why: in the EKF-NL without a load state, the usual load (Q_l > 0) drives f̂_a to
+  about −Q_l/(N·Kq), and its *removal* is a positive step of f̂_a exactly like a current
+  fault's onset. The pre-load baseline tells them apart: the load's removal returns f̂_a to
+  b, a current fault moves it above b by F_a. The decision is in amperes because σ(f_a)
+  (≈ 1 A, the velocity integrator's uncertainty) is as large as the faults; the
+  fault-free spread of f̂_a − b is smaller (C ≈ 0.9 A calibrated, README).
 - ``direction`` (all rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
   The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
   *negative* current bias, so the sign separates a positive current fault from the load's
@@ -52,6 +63,9 @@ FAULTS = {
 }
 
 
+RULES = ("threshold", "cusum", "rebase", "load_baseline")
+
+
 class DetectorConfigError(ValueError):
     pass
 
@@ -62,7 +76,7 @@ class FaultRule:
     param: str                 # estimated parameter, e.g. f_a
     label: str                 # human name, e.g. "actuator current"
     unit: str = ""
-    rule: str = "threshold"    # threshold | cusum | rebase
+    rule: str = "threshold"    # threshold | cusum | rebase | load_baseline
     C: float = 5.0             # threshold multiplier (threshold rule)
     k: float = 0.5             # CUSUM drift (in σ)
     h: float = 10.0            # CUSUM decision level
@@ -77,6 +91,8 @@ class FaultRule:
     step_gate_param: str = ""  # command gate: an estimate whose one-sample jump blocks starts
     step_gate: float = 0.0     # command gate: |Δ| per sample above which starts are blocked (0 = off)
     step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
+    load_margin: float = 1.0   # load_baseline: drop below the baseline that means a load [param units]
+    load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
@@ -84,7 +100,7 @@ class FaultRule:
         d = dict(d)
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
                  "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
-                 "step_gate_param", "step_gate", "step_hold"}
+                 "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -92,14 +108,18 @@ class FaultRule:
         if not isinstance(param, str) or not param:
             raise DetectorConfigError(f"{fault}.param: the estimated parameter name is missing")
         rule = d.get("rule", "threshold")
-        if rule not in ("threshold", "cusum", "rebase"):
-            raise DetectorConfigError(f"{fault}.rule: must be 'threshold', 'cusum' or 'rebase', got {rule!r}")
-        if rule in ("threshold", "rebase") and "C" not in d:
+        if rule not in RULES:
+            raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
+        if rule in ("threshold", "rebase", "load_baseline") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, lo, default_v, integer=False):
             return setting_number(fault, d, name, lo, default_v, integer)
 
+        if rule == "load_baseline" and d.get("direction", 0) not in (-1, 1):
+            raise DetectorConfigError(f"{fault}.direction: the load_baseline rule needs the fault's "
+                                      f"sign, +1 or -1 (a load is the opposite sign), got "
+                                      f"{d.get('direction', 0)!r}")
         gate_param = d.get("step_gate_param", "")
         if not isinstance(gate_param, str):
             raise DetectorConfigError(f"{fault}.step_gate_param: expected the name of an estimate "
@@ -116,7 +136,8 @@ class FaultRule:
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
                    warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)),
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
-                   step_hold=num("step_hold", 0, 0, True))
+                   step_hold=num("step_hold", 0, 0, True),
+                   load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5))
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -145,8 +166,8 @@ class FaultStatus:
     active: bool
     estimate: float
     sigma: float
-    statistic: float           # |θ̂|/σ (threshold) or the CUSUM statistic
-    threshold: float           # C (threshold) or h (cusum), in the statistic's units
+    statistic: float           # |θ̂|/σ (threshold), the CUSUM statistic, or θ̂ − b (load_baseline)
+    threshold: float           # C (threshold, load_baseline) or h (cusum), in the statistic's units
     onset: float | None        # time the current alarm started
     message: str
     t: float
@@ -167,6 +188,7 @@ class _State:
     t_first: float | None = None
     gate_left: int = 0
     gate_prev: float | None = None
+    load: bool = False
 
 
 class Detector:
@@ -211,6 +233,9 @@ class Detector:
                 st.t_last = t
                 d = (mean - st.base) / sigma
                 stat, thr = (abs(d) if r.direction == 0 else r.direction * d), r.C
+            elif r.rule == "load_baseline":
+                stat = load_baseline_step(st, r, t, mean)
+                thr = r.C
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
@@ -248,6 +273,22 @@ class Detector:
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
                                    stat, thr, st.onset, msg, t, gated))
         return out
+
+
+def load_baseline_step(st: _State, r: FaultRule, t: float, mean: float) -> float:
+    """One sample of the ``load_baseline`` statistic ``direction·(θ̂ − b)`` (0 while a load
+    is believed present); updates the baseline ``st.base`` and the load flag ``st.load``."""
+    sign = r.direction or 1
+    x = sign * (mean - st.base)
+    if x < -r.load_margin:
+        st.load = True
+    elif st.load and x > -r.load_clear * r.load_margin:
+        st.load = False
+    if not st.load and not st.active and st.t_last is not None and r.tau > 0:
+        a = min(1.0, max(0.0, t - st.t_last) / r.tau)
+        st.base += a * (mean - st.base)
+    st.t_last = t
+    return 0.0 if st.load else x
 
 
 def persist(st, exceed: bool, blocked: bool, on_count: int, off_count: int, t: float) -> bool:
