@@ -18,7 +18,8 @@ system the preset models; the adapter is chosen by the preset's model kind
   advanced by Ω·(t_meas − t_shaft) when the paired shaft message is older than the
   measurement (a lost or late key-phasor message);
   ``hardware_id`` ``rotor``. The rotor's messages are parsed from raw CDR
-(:func:`parse_joint_state`, ``RotorAdapter.parse``) when the node subscribes raw.
+(:func:`parse_joint_state`, ``RotorAdapter.parse``) when the node subscribes raw; the
+actuator's too (``ActuatorAdapter.parse``) when the estimator's ``raw_cdr`` is true.
 
 ``command()`` returns the value stored in the node's command timeline; ``valid()`` says
 whether it is usable (a malformed one is replaced by the last valid one, as offline) and
@@ -203,6 +204,11 @@ class RotorAdapter:
         if t_ns is not None and t_ns != st:
             angle = angle + omega * ((t_ns - st) / 1e9)
         return shaft_input(angle, omega)
+
+
+#: the actuator's JointStates parsed from raw CDR as the rotor's (rclpy's deserialiser took
+#: ≈ 40–80 µs per message); the estimator subscribes raw when its ``raw_cdr`` is true
+ActuatorAdapter.parse = staticmethod(parse_joint_state)
 
 
 def adapter_for(config, ekf):

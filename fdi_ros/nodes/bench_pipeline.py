@@ -242,9 +242,9 @@ class _RawListener:
 class _Pipeline:
     """Estimator + detector processes and a :class:`_RawListener` on their topics, the
     measurements and the estimates. ``node_args``: extra ``--ros-args`` of both nodes
-    (e.g. ``-p sched_priority:=50``)."""
+    (e.g. ``-p sched_priority:=50``), ``per_node``: {node: extra ``--ros-args`` of that one}."""
 
-    def __init__(self, tmp: str, backend: str = "numba", node_args=()):
+    def __init__(self, tmp: str, backend: str = "numba", node_args=(), per_node=None):
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
@@ -256,18 +256,25 @@ class _Pipeline:
         self.listener = lis = _RawListener(name="fdi_bench")
         lis.watch_diagnostics()
         lis.watch_stamps("actuator/joint_states", JointState)
-        lis.watch_stamps("fdi/estimate", DiagnosticArray)
+        # the estimates' publication times (the hops; FDI_BENCH_LATENCY_HOPS=0: off): a second
+        # subscriber of fdi/estimate makes the estimator send every estimate twice (no
+        # difference beyond the noise measured: median 1.34-1.60 ms either way, load 6-9)
+        self.hops = os.environ.get("FDI_BENCH_LATENCY_HOPS", "1") == "1"
+        if self.hops:
+            lis.watch_stamps("fdi/estimate", DiagnosticArray)
         # on the command topic too (publication times; the replay waits for listener + estimator on both)
         lis.watch_stamps("actuator/speed_command", JointState)
-        self.procs = [NodeProcess(k, ["--params-file", str(self.pfile), *node_args], log_dir=tmp, name=k)
+        per_node = per_node or {}
+        self.procs = [NodeProcess(k, ["--params-file", str(self.pfile), *node_args, *per_node.get(k, ())],
+                                  log_dir=tmp, name=k)
                       for k in ("estimator", "detector")]
 
         def ready():
             if any(p.poll() is not None for p in self.procs):
                 raise RuntimeError("a node exited: " + " | ".join(p.output()[-500:] for p in self.procs))
-            # the estimate's subscribers: the detector and this listener
-            return lis.publishers() >= 2 and lis.publishers("fdi/estimate") >= 1 and \
-                int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 2
+            # the estimate's subscribers: the detector (and this listener)
+            return lis.publishers() >= 2 and (not self.hops or lis.publishers("fdi/estimate") >= 1) and \
+                int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 1 + self.hops
         lis.wait_for(ready, 60, "estimator and detector to start")
 
     def estimator_status(self) -> dict:
@@ -688,6 +695,9 @@ LATENCY_VARIANTS = {
     "shipped": (0, []),
     "fifo": (50, []),
 }
+#: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
+#: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
+#: round with a 300 ms tail, load 3.2-3.9)
 
 
 def run_latency(quick: bool) -> dict:
@@ -723,7 +733,7 @@ def run_latency(quick: bool) -> dict:
                     lis = pl.listener
                     with lis.lock:
                         meas = dict(lis.stamps["actuator/joint_states"])
-                        est = dict(lis.stamps["fdi/estimate"])
+                        est = dict(lis.stamps.get("fdi/estimate", {}))
                         cmd = dict(lis.stamps["actuator/speed_command"])
                     st = _latency_stats(stamps, seen, meas, est, cmd)
                     st["loadavg"] = load

@@ -58,7 +58,8 @@ NODE_PARAMS = {
     "take_all": False,
     # publish fdi/estimate as CDR bytes written in Python (nodes.cdr; the same message,
     # without building KeyValue objects and rclpy's conversion: 0.5 ms less per estimate of
-    # the actuator, docs/PERFORMANCE.md); false: rclpy's typed message
+    # the actuator, docs/PERFORMANCE.md) and read the actuator's JointStates from their CDR
+    # bytes (adapters.parse_joint_state); false: rclpy's typed messages
     "raw_cdr": True,
     # real-time set-up and spinning of the process (_common.SCHED_PARAMS): sched_priority,
     # cpu_affinity, executor
@@ -133,6 +134,8 @@ def _node_class():
             # an adapter with a CDR parser (the rotor's) gets raw bytes: rclpy's deserialiser
             # is a large part of the per-message cost at 2 kHz
             parse = getattr(self.adapter, "parse", None)
+            if not p["raw_cdr"] and self.adapter.kind != "rotor":
+                parse = None                     # the actuator's typed path (raw_cdr:=false)
             if parse is not None:
                 from rclpy.serialization import deserialize_message
 
