@@ -88,10 +88,15 @@ def test_fast_rejections_and_bounds(bags):
     for e in (plain, fast):
         got = []
         for args in ((0.01, [np.nan, 0.0], U[1]), (0.01, [1.0], U[1]), (0.01, Y[1], [np.inf]),
-                     (0.0, Y[1], U[1]), (float("nan"), Y[1], U[1]), (0.01, "x", U[1])):
+                     (0.0, Y[1], U[1]), (float("nan"), Y[1], U[1]), (0.01, "x", U[1]),
+                     # float64 arrays take the compiled path's own finiteness check (the new
+                     # command too, not only the one held over the prediction)
+                     (0.01, np.array([np.nan, 0.0]), U[1]), (0.01, Y[1], np.array([np.inf])),
+                     (0.0, Y[1], np.array([np.nan])), (float("nan"), np.array([0.0, np.nan]), U[1])):
             with pytest.raises(RejectedSample) as ei:
                 e.step(*args)
             got.append(str(ei.value))
+            assert (e.t, e.steps) == (0.0, 1)    # refused: the filter is untouched
         msgs.append(got)
     assert msgs[0] == msgs[1]
     # lists are accepted as in the plain path

@@ -405,6 +405,34 @@ def _mm(A, B, C):
 
 
 @njit(cache=True, nogil=True)
+def _mm_blk(A, B, C, ns):
+    """C = A @ B (m×m, C not aliasing A or B) for matrices whose rows ≥ ns hold at most their
+    diagonal entry (the augmented ``[[F, B_u], [0, 0]]·Δt``, its powers, Padé terms and
+    exponential keep that form): :func:`_mm` without the terms that are products with those
+    rows' structural zeros. The same nonzero terms in the same order, so the same C (a zero
+    term only added ``+0.0``); ``ns = m`` is :func:`_mm`."""
+    m = A.shape[0]
+    for i in range(ns):
+        for j in range(m):
+            C[i, j] = 0.0
+        for k in range(ns):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[k, j]
+        for k in range(ns, m):
+            a = A[i, k]
+            if a != 0.0:
+                C[i, k] += a * B[k, k]
+    for i in range(ns, m):
+        for j in range(m):
+            C[i, j] = 0.0
+        a = A[i, i]
+        if a != 0.0:
+            C[i, i] += a * B[i, i]
+
+
+@njit(cache=True, nogil=True)
 def _mm_bt(A, B, C):
     """C = A @ Bᵀ (same summation order as ``_matmul(A, B.T)``)."""
     n, m = A.shape
@@ -465,6 +493,57 @@ def _lu_solve_ws(A, B, LU, X):
 
 
 @njit(cache=True, nogil=True)
+def _lu_solve_blk(A, B, LU, X, ns):
+    """:func:`_lu_solve_ws` for an A whose rows ≥ ns hold at most their diagonal entry (as in
+    :func:`_mm_blk`): those rows are never pivots and need no elimination, their back
+    substitution is one division; the same operations on the other entries, so the same X."""
+    n = A.shape[0]
+    m = B.shape[1]
+    for i in range(n):
+        for j in range(n):
+            LU[i, j] = A[i, j]
+        for j in range(m):
+            X[i, j] = B[i, j]
+    for k in range(ns):
+        piv = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, ns):
+            v = abs(LU[i, k])
+            if v > big:
+                big = v
+                piv = i
+        if piv != k:
+            for j in range(n):
+                t = LU[k, j]
+                LU[k, j] = LU[piv, j]
+                LU[piv, j] = t
+            for j in range(m):
+                t = X[k, j]
+                X[k, j] = X[piv, j]
+                X[piv, j] = t
+        d = LU[k, k]
+        for i in range(k + 1, ns):
+            f = LU[i, k] / d
+            if f != 0.0:
+                LU[i, k] = f
+                for j in range(k + 1, n):
+                    LU[i, j] -= f * LU[k, j]
+                for j in range(m):
+                    X[i, j] -= f * X[k, j]
+    for k in range(n - 1, ns - 1, -1):
+        d = LU[k, k]
+        for j in range(m):
+            X[k, j] = X[k, j] / d
+    for k in range(ns - 1, -1, -1):
+        d = LU[k, k]
+        for j in range(m):
+            s = X[k, j]
+            for i in range(k + 1, n):
+                s -= LU[k, i] * X[i, j]
+            X[k, j] = s / d
+
+
+@njit(cache=True, nogil=True)
 def _ell_ws(A, scale, nrmA, m, cm, v, w):
     """``_ell(A·scale, nrmA, m, cm)`` with work vectors v, w."""
     n = A.shape[0]
@@ -493,7 +572,7 @@ def _ell_ws(A, scale, nrmA, m, cm, v, w):
 
 
 @njit(cache=True, nogil=True)
-def _pade_low(A, Pw, b, p, T1, U, V, R, LU):
+def _pade_low(A, Pw, b, p, T1, U, V, R, LU, ns):
     """Padé order p ∈ {3,5,7,9} from the even powers Pw[0]=I, Pw[1]=A², …: R = e^A."""
     m = A.shape[0]
     h = (p - 1) // 2
@@ -506,17 +585,19 @@ def _pade_low(A, Pw, b, p, T1, U, V, R, LU):
                 sv = sv + b[2 * k] * Pw[k, i, j]
             T1[i, j] = su
             V[i, j] = sv
-    _mm(A, T1, U)
+    _mm_blk(A, T1, U, ns)
     for i in range(m):
         for j in range(m):
             T1[i, j] = V[i, j] - U[i, j]
             V[i, j] = V[i, j] + U[i, j]
-    _lu_solve_ws(T1, V, LU, R)
+    _lu_solve_blk(T1, V, LU, R, ns)
 
 
 @njit(cache=True, nogil=True)
-def expm_ws(A, R, W):
+def expm_ws(A, R, W, ns):
     """R = e^A: :func:`expm_pade` (Al-Mohy & Higham 2009) with every temporary in the flat
+    workspace W; rows ≥ ns of A hold at most their diagonal entry (``ns = m``: a general A),
+    the products skip the zeros that follow from that (:func:`_mm_blk`: the same values). The
     workspace W (at least ``12·m² + 2·m`` floats for A m×m)."""
     m = A.shape[0]
     mm = m * m
@@ -539,28 +620,28 @@ def expm_ws(A, R, W):
     A6 = Pw[3]
     A8 = Pw[4]
     nrmA = _norm1(A)
-    _mm(A, A, A2)
-    _mm(A2, A2, A4)
-    _mm(A4, A2, A6)
+    _mm_blk(A, A, A2, ns)
+    _mm_blk(A2, A2, A4, ns)
+    _mm_blk(A4, A2, A6, ns)
     d4 = _norm1(A4) ** 0.25
     d6 = _norm1(A6) ** (1.0 / 6.0)
     eta1 = max(d4, d6)
     if eta1 < _THETA[0] and _ell_ws(A, 1.0, nrmA, 3, _ELL_C[0], v, w) == 0:
-        _pade_low(A, Pw, _B3, 3, T1, U, V, R, LU)
+        _pade_low(A, Pw, _B3, 3, T1, U, V, R, LU, ns)
         return
     if eta1 < _THETA[1] and _ell_ws(A, 1.0, nrmA, 5, _ELL_C[1], v, w) == 0:
-        _pade_low(A, Pw, _B5, 5, T1, U, V, R, LU)
+        _pade_low(A, Pw, _B5, 5, T1, U, V, R, LU, ns)
         return
-    _mm(A4, A4, A8)
+    _mm_blk(A4, A4, A8, ns)
     d8 = _norm1(A8) ** 0.125
     eta3 = max(d6, d8)
     if eta3 < _THETA[2] and _ell_ws(A, 1.0, nrmA, 7, _ELL_C[2], v, w) == 0:
-        _pade_low(A, Pw, _B7, 7, T1, U, V, R, LU)
+        _pade_low(A, Pw, _B7, 7, T1, U, V, R, LU, ns)
         return
     if eta3 < _THETA[3] and _ell_ws(A, 1.0, nrmA, 9, _ELL_C[3], v, w) == 0:
-        _pade_low(A, Pw, _B9, 9, T1, U, V, R, LU)
+        _pade_low(A, Pw, _B9, 9, T1, U, V, R, LU, ns)
         return
-    _mm(A4, A6, T1)
+    _mm_blk(A4, A6, T1, ns)
     d10 = _norm1(T1) ** 0.1
     eta4 = max(d8, d10)
     eta5 = min(eta3, eta4)
@@ -585,8 +666,8 @@ def expm_ws(A, R, W):
             T2[i, j] = b[12] * b6 + b[10] * b4 + b[8] * b2          # for V2
             S2[i, j] = b6
             LU[i, j] = A[i, j] * c1
-    _mm(S2, T1, U)      # U2
-    _mm(S2, T2, V)      # V2
+    _mm_blk(S2, T1, U, ns)      # U2
+    _mm_blk(S2, T2, V, ns)      # V2
     for i in range(m):
         for j in range(m):
             b2 = A2[i, j] * c2
@@ -594,7 +675,7 @@ def expm_ws(A, R, W):
             b6 = S2[i, j]
             T1[i, j] = U[i, j] + b[7] * b6 + b[5] * b4 + b[3] * b2 + b[1] * Pw[0, i, j]
             V[i, j] = V[i, j] + b[6] * b6 + b[4] * b4 + b[2] * b2 + b[0] * Pw[0, i, j]
-    _mm(LU, T1, U)      # U = B·(…)
+    _mm_blk(LU, T1, U, ns)      # U = B·(…)
     for i in range(m):
         for j in range(m):
             T1[i, j] = V[i, j] - U[i, j]
@@ -604,9 +685,9 @@ def expm_ws(A, R, W):
     if s % 2 == 1:   # squarings ping-pong between R and S2; end in R
         src = S2
         dst = R
-    _lu_solve_ws(T1, T2, LU, src)
+    _lu_solve_blk(T1, T2, LU, src, ns)
     for _ in range(s):
-        _mm(src, src, dst)
+        _mm_blk(src, src, dst, ns)
         tmp = src
         src = dst
         dst = tmp
@@ -821,7 +902,7 @@ def _soft_disc_ws(z, dt, q, Ft, thidx, nx, Qc, Bu, s2, Phi, Qd, W):
         for i in range(nx):
             for j in range(nu):
                 G[i, n + j] = Bu[i, j] * dt
-    expm_ws(G, E, W[o:])
+    expm_ws(G, E, W[o:], nx)       # rows ≥ nx: Fθ·Δt on the diagonal, then zeros
     for i in range(n):
         for j in range(n):
             Phi[i, j] = E[i, j]
@@ -958,12 +1039,15 @@ def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx
 
 #: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS`` + derived)
 _NQ = aj.NQ
+#: header of the packed constants: model kind (1 soft, 0 linear), RK4 (1/0), Van Loan (1/0),
+#: nx, s2 (the scalars ``step_packed`` would otherwise take as arguments)
+_HDR = 5
 
 
 @njit(cache=True, nogil=True)
 def _unpack(C, n, nx, nu, ny):
     nt = n - nx
-    o = 0
+    o = _HDR
     q = C[o:o + _NQ]
     o += _NQ
     A, o = _take(C, o, nx, nx)
@@ -980,21 +1064,41 @@ def _unpack(C, n, nx, nu, ny):
 
 
 @njit(cache=True, nogil=True)
-def step_packed(kind, z, P, u, y, dt, predict, nsteps, rk4, van_loan, nx, s2, thidx, C, W, out):
-    """``_step_ws`` with the constants packed in C (``FastPath._pack``) and the outputs packed
-    in ``out = [z⁺ (n), σ (n), r (ny), S (ny²), NIS, finite]``; z, P updated in place."""
+def step_packed(z, P, u, un, y, dt, predict, nsteps, thidx, C, W, out):
+    """``_step_ws`` with the constants and the scalar settings packed in C (``FastPath._pack``;
+    header ``_HDR``) and the outputs packed in ``out = [z⁺ (n), σ (n), r (ny), S (ny²), NIS,
+    flag]``; z, P updated in place; u is the command held over the prediction, ``un`` the new
+    one (stored by the caller for the next step). Returns the NIS when z⁺, P⁺ and NIS are all
+    finite (flag 1), else NaN: flag 0 (a result not finite), or flag −1 when y or ``un`` is
+    not finite, checked first (then nothing is touched: the caller raises the plain path's
+    error)."""
     n = z.shape[0]
     ny = y.shape[0]
-    q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c = _unpack(C, n, nx, u.shape[0], ny)
+    nu = u.shape[0]
+    k = 2 * n + ny + ny * ny
+    for i in range(ny):
+        if not math.isfinite(y[i]):
+            out[k + 1] = -1.0
+            return math.nan
+    for i in range(un.shape[0]):
+        if not math.isfinite(un[i]):
+            out[k + 1] = -1.0
+            return math.nan
+    kind = int(C[0])
+    rk4 = C[1] != 0.0
+    van_loan = C[2] != 0.0
+    nx = int(C[3])
+    s2 = C[4]
+    q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c = _unpack(C, n, nx, nu, ny)
     zo = out[0:n]
     so = out[n:2 * n]
     ro = out[2 * n:2 * n + ny]
-    So = out[2 * n + ny:2 * n + ny + ny * ny].reshape((ny, ny))
+    So = out[2 * n + ny:k].reshape((ny, ny))
     nis, fin = _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx, nx,
                         Qc, s2, van_loan, Phi_c, Qd_c, H, R, W, zo, so, ro, So)
-    k = 2 * n + ny + ny * ny
     out[k] = nis
     out[k + 1] = 1.0 if fin else 0.0
+    return nis if fin else math.nan
 
 
 @njit(cache=True, nogil=True)
@@ -1082,13 +1186,21 @@ class FastPath:
         Bp = self.Bp if self.kind == "linear" else np.zeros((nx, 3))
         q = np.zeros(_NQ)
         q[: self.q.size] = self.q
-        parts = [q, A, Bp, self.Bu, self.Ft, self.Qc, self.H, self.R, np.zeros((n, n)), np.zeros((n, n))]
+        hdr = np.array([1.0 if self.kind == "soft" else 0.0, 1.0 if self.rk4 else 0.0,
+                        1.0 if self.van_loan else 0.0, float(nx), self.s2])
+        assert hdr.size == _HDR
+        parts = [hdr, q, A, Bp, self.Bu, self.Ft, self.Qc, self.H, self.R, np.zeros((n, n)),
+                 np.zeros((n, n))]
         self.C = np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(x, float)) for x in parts]))
         self._phi_off = self.C.size - 2 * n * n
         self._phi_key = None
         self.W = np.zeros(64 * (n + nu) ** 2 + 64)
         self.out = np.zeros(2 * n + ny + ny * ny + 2)
         self._n, self._ny, self._nu = n, ny, nu
+        self._yshape, self._ushape = (ny,), (nu,)
+        # the packed output's parts: z⁺ [0, n), σ [n, 2n), r [2n, i_S), S [i_S, i_nis)
+        self._i_r, self._i_S, self._i_nis = 2 * n, 2 * n + ny, 2 * n + ny + ny * ny
+        self._S_shape = (ny, ny)
         self._kcode = 1 if self.kind == "soft" else 0
         self._last_dt = None
         self._last_ns = 1
@@ -1105,9 +1217,8 @@ class FastPath:
         use in a process) with one step on scratch data, so that the first real sample is not
         delayed by it (a node would otherwise queue ~50 samples at 100 Hz behind it)."""
         n, nu, ny = self._n, self._nu, self._ny
-        step_packed(self._kcode, np.zeros(n), np.eye(n), np.zeros(nu), np.zeros(ny),
-                    float(self.ekf.T), True, 1, self.rk4, self.van_loan, self.nx, self.s2,
-                    self.thidx, self.C, self.W, self.out)
+        step_packed(np.zeros(n), np.eye(n), np.zeros(nu), np.zeros(nu), np.zeros(ny),
+                    float(self.ekf.T), True, 1, self.thidx, self.C, self.W, self.out)
 
     def _set_linear_disc(self, dt: float) -> None:
         key = round(float(dt), 12)
@@ -1176,40 +1287,38 @@ class FastPath:
     def step(self, t, y, u):
         """``ParameterEKF.step`` in one compiled call, or None when the plain step must run
         (bounds on θ). Same checks and errors (they are delegated to ``ParameterEKF._check``
-        / ``_check_gap`` whenever an input looks wrong), same guard (``ParameterEKF._guard``),
-        same overflow handling (``FilterOverflow`` after a reset), same result. z and P are
-        updated in place; the result's arrays are views of one fresh copy of the output
-        buffer."""
+        / ``_check_gap`` whenever an input looks wrong, in the plain order: gap, measurement,
+        command, time), same guard (``ParameterEKF._guard``), same overflow handling
+        (``FilterOverflow`` after a reset), same result. z and P are updated in place; the
+        result's arrays are views of one fresh copy of the output buffer. The finiteness of
+        y and u is checked by the kernel before it touches anything (a NaN returned)."""
         if self._bounded:
             return None
         ekf = self.ekf
-        ny, nu = self._ny, self._nu
         tp = ekf.t
-        was_reset = tp is None
-        if not was_reset:   # the plain order of checks: gap, measurement, command, time
+        if tp is None:
+            dt = 1.0
+        else:
             try:
                 dt = t - tp
             except TypeError:
                 dt = math.nan
             if not dt <= self._max_gap:
                 ekf._check_gap(t)                 # TimeGap / not a number (nan passes)
-        ya = y if type(y) is np.ndarray else None
-        ua = u if type(u) is np.ndarray else None
-        if (ya is None or ua is None or ya.shape != (ny,) or ua.shape != (nu,)
-                or ya.dtype != _F8 or ua.dtype != _F8
-                or not math.isfinite(sum(ya.tolist()) + sum(ua.tolist()))):
-            ya = ekf._check("measurement", y, ny)   # raises RejectedSample when wrong
-            ua = ekf._check("command", u, nu)
-        if not math.isfinite(t):
-            raise _ekf.RejectedSample(f"time stamp {t!r} is not finite")
-        if was_reset:
-            dt = 1.0
+        if (type(y) is not np.ndarray or type(u) is not np.ndarray or y.shape != self._yshape
+                or u.shape != self._ushape or y.dtype != _F8 or u.dtype != _F8):
+            y = ekf._check("measurement", y, self._ny)   # raises RejectedSample when wrong
+            u = ekf._check("command", u, self._nu)
+        try:
+            t_ok = math.isfinite(t)
+        except TypeError:
+            t_ok = False
+        if not (t_ok and dt > 0):
+            self._refuse(t, tp, y, u)             # raises (plain order of the checks)
+        if tp is None:
             ns = 1
-            up = ua
+            up = u
         else:
-            if not dt > 0:
-                raise _ekf.RejectedSample(
-                    f"time stamp {t:.6f} s is not after the previous one ({tp:.6f} s)")
             dt = float(dt)
             if dt != self._last_dt:
                 self._last_dt = dt
@@ -1218,14 +1327,45 @@ class FastPath:
                     self._set_linear_disc(dt)
             ns = self._last_ns
             up = ekf.u
+        nis = step_packed(ekf.z, ekf.P, up, u, y, dt, tp is not None, ns, self.thidx, self.C,
+                          self.W, self.out)
+        tf = float(t)
+        if nis != nis or self._guard_on:          # not finite, input refused, or a guard
+            return self._step_tail(tf, y, u, tp is None)
+        o = self.out.copy()
+        ekf.t = tf
+        ekf.u = u
+        ekf.steps += 1
+        n, i_r, i_S, i_nis = self._n, self._i_r, self._i_S, self._i_nis
+        return _ekf.StepResult(tf, o[:n], o[n:i_r], o[i_r:i_S], o[i_S:i_nis].reshape(self._S_shape),
+                               nis, ekf.names, ekf.output_names, tp is None, False)
+
+    def _refuse(self, t, tp, y, u):
+        """The plain path's error for a sample refused before the kernel (time not finite or
+        not increasing): measurement and command are checked first, as there."""
+        ekf = self.ekf
+        ekf._check("measurement", y, self._ny)
+        ekf._check("command", u, self._nu)
+        if not math.isfinite(t):
+            raise _ekf.RejectedSample(f"time stamp {t!r} is not finite")
+        raise _ekf.RejectedSample(
+            f"time stamp {t:.6f} s is not after the previous one ({tp:.6f} s)")
+
+    def _step_tail(self, tf, y, u, was_reset):
+        """The rest of :meth:`step` when the kernel refused the input (flag −1: the plain
+        error), a result is not finite (``FilterOverflow`` unless the guard reset the
+        filter), or the NIS guard is on."""
+        ekf = self.ekf
         out = self.out
-        step_packed(self._kcode, ekf.z, ekf.P, up, ya, dt, not was_reset, ns, self.rk4,
-                    self.van_loan, self.nx, self.s2, self.thidx, self.C, self.W, out)
+        n, ny = self._n, self._ny
+        if out[-1] == -1.0:
+            ekf._check("measurement", y, ny)      # raises: y or u is not finite
+            ekf._check("command", u, self._nu)
+            raise AssertionError("the kernel refused a finite sample")  # pragma: no cover
         o = out.copy()
-        n = self._n
         nis = float(o[-2])
-        ekf.t = float(t)
-        ekf.u = ua
+        ekf.t = tf
+        ekf.u = u
         ekf.steps += 1
         tripped = ekf._guard(nis) if self._guard_on else False
         if tripped:
@@ -1238,7 +1378,7 @@ class FastPath:
                                  and bool(np.all(np.isfinite(ekf.P))))):
             ekf.reset()
             raise _ekf.FilterOverflow(_OVERFLOW_MSG)
-        return _ekf.StepResult(float(t), z, sigma, o[2 * n:2 * n + ny],
+        return _ekf.StepResult(tf, z, sigma, o[2 * n:2 * n + ny],
                                o[2 * n + ny:2 * n + ny + ny * ny].reshape(ny, ny), nis,
                                ekf.names, ekf.output_names, was_reset, tripped)
 
