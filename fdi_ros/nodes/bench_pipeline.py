@@ -516,6 +516,10 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                          "estimator_pending": e_pend, "estimator_scheduling": ev.get("scheduling", "?"),
                          "replay_cpu_percent": 100 * (rep_cpu[ns]) / wall,
                          "estimator_cpu_percent": 100 * est_cpu, "detector_cpu_percent": 100 * det_cpu,
+                         # per sample (independent of the wall time, which includes the replays'
+                         # start-up): at 100 Hz, x ms per sample = 10x % of a core
+                         "estimator_cpu_ms_per_sample": 1e3 * est_cpu * wall / max(e_proc, 1),
+                         "detector_cpu_ms_per_sample": 1e3 * det_cpu * wall / max(len(first), 1),
                          "latency_ms_median": lat_med, "latency_ms_p99": lat_p99, "latency_ms_max": lat_max,
                          "lag_ms_first_tenth": lag_first, "lag_ms_last_tenth": lag_last,
                          "falls_behind": bool(behind)})
@@ -528,6 +532,8 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
             "replays_cpu_percent_total": sum(r["replay_cpu_percent"] for r in per_pair),
             "estimator_cpu_percent_median": statistics.median(r["estimator_cpu_percent"] for r in per_pair),
             "detector_cpu_percent_median": statistics.median(r["detector_cpu_percent"] for r in per_pair),
+            "estimator_cpu_ms_per_sample_median": statistics.median(r["estimator_cpu_ms_per_sample"] for r in per_pair),
+            "detector_cpu_ms_per_sample_median": statistics.median(r["detector_cpu_ms_per_sample"] for r in per_pair),
             "machine_busy_percent_of_all_cores": 100 * busy, "cores": os.cpu_count(),
             "loadavg_start": load0, "loadavg_end": load1,
             "any_falls_behind": any(r["falls_behind"] for r in per_pair)}
@@ -779,11 +785,15 @@ def print_result(r: dict) -> None:
                   f"{p['latency_ms_p99']:.2f}, max {p['latency_ms_max']:.1f}; first/last tenth "
                   f"{p['lag_ms_first_tenth']:.2f}/{p['lag_ms_last_tenth']:.2f} ms; CPU estimator "
                   f"{p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % replay "
-                  f"{p['replay_cpu_percent']:.1f} % of a core{' FALLS BEHIND' if p['falls_behind'] else ''}")
+                  f"{p['replay_cpu_percent']:.1f} % of a core over the wall time, estimator "
+                  f"{p['estimator_cpu_ms_per_sample']:.2f} ms detector {p['detector_cpu_ms_per_sample']:.2f} ms "
+                  f"per sample{' FALLS BEHIND' if p['falls_behind'] else ''}")
         print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s"
               f"{' (SCHED_FIFO %d)' % r['sched_priority'] if r.get('sched_priority') else ''}: nodes use "
               f"{r['nodes_cpu_percent_total']:.0f} % of one core in total (median estimator "
-              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %), "
+              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %; "
+              f"per sample {r['estimator_cpu_ms_per_sample_median']:.2f} / "
+              f"{r['detector_cpu_ms_per_sample_median']:.2f} ms), "
               f"the ten replays {r['replays_cpu_percent_total']:.0f} %, the listener "
               f"{r['listener_cpu_percent']:.0f} %; machine busy {r['machine_busy_percent_of_all_cores']:.0f} % "
               f"of {r['cores']} cores (all users); load {r['loadavg_start']} -> {r['loadavg_end']}; "
