@@ -41,13 +41,15 @@ SOFT_PARAMS = ("Kr", "taui", "imax", "kg", "dg", "N", "Kq", "bm", "Qcm", "vsmoot
 #: length of the packed parameter array: :data:`SOFT_PARAMS`, then the derived constant
 #: ``exp(imax/aw_di)`` of :func:`aw_gate_g` (``inf`` when it overflows: the tanh form is used)
 NQ = len(SOFT_PARAMS) + 1
+#: slot of that constant (right after the parameters, whatever their number)
+_AWC = len(SOFT_PARAMS)
 
 
 def soft_param_array(params) -> np.ndarray:
     """The :class:`ActuatorParams` values in :data:`SOFT_PARAMS` order, then the derived
-    constant ``exp(imax/aw_di)`` (slot 17, read by :func:`aw_gate_g`)."""
+    constant ``exp(imax/aw_di)`` (slot ``len(SOFT_PARAMS)``, read by :func:`aw_gate_g`)."""
     q = [float(getattr(params, k)) for k in SOFT_PARAMS]
-    r = q[2] / q[15]
+    r = float(params.imax) / float(params.aw_di)
     q.append(math.exp(r) if r < 700.0 else math.inf)
     return np.array(q, float)
 
@@ -78,12 +80,12 @@ def aw_gate_g(q, i_ref, e):
     """:func:`aw_gate`'s ``g`` alone (the right-hand side needs no partials), with two
     ``exp`` instead of three ``tanh``: ``L(v) = 0.5·(1 + tanh(v/2)) = 1/(1 + e^{−v})``, and
     both current logistics share one exponential, ``e^{∓(i_ref ∓ imax)/aw_di} =
-    c·e^{∓i_ref/aw_di}`` with the constant ``c = e^{imax/aw_di}`` (``q[17]``). The
+    c·e^{∓i_ref/aw_di}`` with the constant ``c = e^{imax/aw_di}`` (``q[_AWC]``). The
     exponential taken is that of ``−|i_ref|/aw_di`` (≤ 1: no overflow; it underflows to 0
     where the far logistic is 0). Equal to the tanh form up to rounding (a few ulp; the
     RK4 step of ``fast.py`` moved by ≤ 5e-17 of each state's range on the shipped bags);
     the tanh form when ``c`` overflows (``imax/aw_di ≥ 700``)."""
-    c = q[17]
+    c = q[_AWC]
     if not c < math.inf:
         return aw_gate(q, i_ref, e)[0]
     aw = q[14]
