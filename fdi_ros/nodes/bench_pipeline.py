@@ -56,6 +56,24 @@ def _env():
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
+def warm_kernel() -> float:
+    """Build the estimator's filter once in this process (``backend: numba``), so that numba
+    compiles the kernel and writes its on-disk cache before node processes start: on a cold
+    cache (a changed ``estimation/fast.py``) every node would compile it at start-up (≈ 40 s
+    of CPU each under load, measured 20:07; twenty at once in ``pipeline_multi``). Returns
+    the seconds it took; best effort (errors are left to the nodes to report)."""
+    t0 = time.monotonic()
+    try:
+        from ..estimation.config import EKFConfig
+        from ..estimation.ekf import ParameterEKF
+        from ..paramfile import config_path, load_params
+        ParameterEKF(EKFConfig.from_dict(dict(load_params(config_path("ekf_nl"), "estimator"),
+                                              backend="numba")))
+    except Exception:
+        pass
+    return time.monotonic() - t0
+
+
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 
@@ -275,7 +293,11 @@ class _Pipeline:
             # the estimate's subscribers: the detector (and this listener)
             return lis.publishers() >= 2 and (not self.hops or lis.publishers("fdi/estimate") >= 1) and \
                 int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 1 + self.hops
-        lis.wait_for(ready, 60, "estimator and detector to start")
+        try:   # long enough for numba to compile the kernel on a cold cache under load
+            lis.wait_for(ready, 240, "estimator and detector to start")
+        except BaseException:
+            self.close()                 # no orphaned node processes
+            raise
 
     def estimator_status(self) -> dict:
         with self.listener.lock:
@@ -429,7 +451,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                     raise RuntimeError(f"{k} exited: {p.output()[-500:]}")
             return all(int(lis.est.get(f"{ns}/estimator", {}).get("estimate_subscribers", "0")) >= 1
                        for ns in nss) and lis.publishers() >= 2 * pairs
-        lis.wait_for(ready, 180, f"{pairs} estimator+detector pairs to start")
+        lis.wait_for(ready, 300, f"{pairs} estimator+detector pairs to start")
         with lis.lock:
             mark = len(lis.diag)
         lis_cpu0 = lis.cpu_seconds()
@@ -566,7 +588,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
                 if p.poll() is not None:
                     raise RuntimeError(f"{k} exited: {p.output()[-500:]}")
             return int(lis.est.get("estimator", {}).get("estimate_subscribers", "0")) >= 1 and lis.publishers() >= 2
-        lis.wait_for(ready, 60, "estimator and detector to start")
+        lis.wait_for(ready, 240, "estimator and detector to start")
         mark = len(lis.diag)
         rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "loop:=true",
                                     "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0",
@@ -629,6 +651,7 @@ def run_memory(tmp: str, quick: bool) -> dict:
 
 
 def run(name: str, quick: bool) -> dict:
+    warm_kernel()
     if name == "pipeline_latency":
         return run_latency(quick)
     with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
