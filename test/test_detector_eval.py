@@ -72,6 +72,7 @@ def test_load_baseline_ignores_the_load_and_its_removal_but_finds_a_fault_after_
     assert [s.statistic for s in st[2:5]] == [0.0, 0.0, 0.0]
     assert st[6].statistic == pytest.approx(0.0) and st[9].statistic == pytest.approx(2.0)
     assert st[9].threshold == 1.0 and "actuator current fault detected" in st[9].message
+    assert st[9].bound == pytest.approx(1.0)          # b + C, with b = 0 (tau 0: never moves)
 
 
 def test_load_baseline_follows_slow_drift_and_holds_the_baseline_while_in_alarm():

@@ -172,6 +172,7 @@ class FaultStatus:
     message: str
     t: float
     gated: bool = False        # an alarm could not start at this sample (NIS gate)
+    bound: float = math.nan    # the alarm bound on the estimate itself, in its unit (plots, dashboards)
 
 
 @dataclass
@@ -271,8 +272,22 @@ class Detector:
                 level = OK
                 msg = f"{r.label} OK"
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
-                                   stat, thr, st.onset, msg, t, gated))
+                                   stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma)))
         return out
+
+
+def _bound(r: FaultRule, st: _State, sigma: float) -> float:
+    """Where the alarm starts, on the estimate's own scale (one-sided rules: the side that
+    alarms; two-sided: the upper one): C·σ (threshold), b ± C·σ (rebase), b ± C
+    (load_baseline), NaN for the CUSUM (its statistic is not a level)."""
+    sign = r.direction or 1
+    if r.rule == "threshold":
+        return sign * r.C * sigma
+    if r.rule == "rebase":
+        return st.base + sign * r.C * sigma
+    if r.rule == "load_baseline":
+        return st.base + sign * r.C
+    return math.nan
 
 
 def load_baseline_step(st: _State, r: FaultRule, t: float, mean: float) -> float:

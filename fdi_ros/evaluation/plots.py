@@ -1,5 +1,9 @@
 """The seed's figures for our data: estimate, ±C·σ band, truth and alarm marks (PNG).
 
+For the ``load_baseline`` rule (the shipped current-fault rule, in amperes) the band is
+replaced by its alarm bound b + C, the baseline plus the threshold (gaps while a load is
+believed present: the rule then raises nothing).
+
 One figure per bag with two panels (current bias f_a, sensor bias f_s), drawn with
 matplotlib's non-interactive Agg backend so it works on headless machines.
 """
@@ -24,7 +28,13 @@ def plot_run(rr, data, windows, cfg, outdir: str, stem: str) -> list:
         thr = rr.threshold.get(fault)
         C = np.nanmax(thr) if thr is not None and np.isfinite(thr).any() else np.nan
         ax.plot(rr.t, m, "b--", lw=1.2, label=f"estimate {param}")
-        if np.isfinite(C):
+        rule = getattr(rr, "rules", {}).get(fault, "threshold")
+        bound = getattr(rr, "bound", {}).get(fault)
+        if rule == "load_baseline" and bound is not None and np.isfinite(C):
+            stat = rr.stat.get(fault)
+            b = np.where(np.isfinite(stat) & (stat != 0.0), bound, np.nan)
+            ax.plot(rr.t, b, "g-", lw=1.0, label=f"alarm bound b + {C:.2f} {unit}")
+        elif np.isfinite(C):
             ax.fill_between(rr.t, -C * s, C * s, color="0.85", label=f"±{C:.2f}σ")
         truth = getattr(data, "truth", {}).get(param) if hasattr(data, "truth") else None
         if truth is None and hasattr(data, param):

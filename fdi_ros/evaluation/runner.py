@@ -35,6 +35,8 @@ class RunResult:
     rejected: np.ndarray     # (K,) bool
     params: dict = field(default_factory=dict)  # fault -> parameter name
     gated: dict = field(default_factory=dict)   # fault -> (K,) bool: alarm start blocked
+    bound: dict = field(default_factory=dict)   # fault -> (K,) alarm bound on the estimate (its unit)
+    rules: dict = field(default_factory=dict)   # fault -> rule name
 
     def series(self, name: str):
         i = self.names.index(name)
@@ -67,6 +69,7 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
     act = {r.fault: np.zeros(K, bool) for r in rules}
     lvl = {r.fault: np.zeros(K, int) for r in rules}
     gtd = {r.fault: np.zeros(K, bool) for r in rules}
+    bnd = {r.fault: np.full(K, np.nan) for r in rules}
 
     def record(k, statuses):
         for s in statuses:
@@ -75,6 +78,7 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
             act[s.fault][k] = s.active
             lvl[s.fault][k] = s.level
             gtd[s.fault][k] = s.gated
+            bnd[s.fault][k] = s.bound
 
     # the compiled whole-stream loop when the data allow it (clean, increasing, no guard or
     # bounds; equal to stepping, tested); otherwise the checked per-sample loop
@@ -105,7 +109,7 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
             record(k, det.step(float(t[k]), est, res.nis))
     return RunResult(t=t, names=ekf.names, z=z, sigma=sg, nis=nis, stat=stat, threshold=thr,
                      active=act, level=lvl, rejected=rej, params={r.fault: r.param for r in rules},
-                     gated=gtd)
+                     gated=gtd, bound=bnd, rules={r.fault: r.rule for r in rules})
 
 
 def intervals(t: np.ndarray, active: np.ndarray) -> list:
