@@ -205,3 +205,31 @@ def test_offline_runner_stream_equals_per_step(bags, monkeypatch):
         for f in getattr(a, key):
             np.testing.assert_array_equal(getattr(a, key)[f], getattr(b, key)[f])
     assert any(a.active[f].any() for f in a.active)   # the comparison covers alarms
+
+
+@pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
+def test_packed_result_equals_checked_path(preset, bags):
+    """The per-step fast branch (Python float time, float64 vectors; a PackedStepResult whose
+    σ, innovation and S are cut lazily) gives what the fully checked branch gives (time as
+    numpy.float64, inputs as lists), field by field and bit for bit."""
+    from fdi_ros.estimation.ekf import PackedStepResult, StepResult
+    t, Y, U = bags["set2"]
+    cfg = dataclasses.replace(load_estimator(preset), backend="numba")
+    a, b = ParameterEKF(cfg), ParameterEKF(cfg)
+    for k in range(300):
+        ra = a.step(float(t[k]), Y[k], U[k])
+        rb = b.step(np.float64(t[k]), list(Y[k]), list(U[k]))
+        assert isinstance(ra, StepResult)
+        assert type(rb) is StepResult
+        assert (type(ra) is PackedStepResult) == (k > 0)
+        for f in dataclasses.fields(StepResult):
+            va, vb = getattr(ra, f.name), getattr(rb, f.name)
+            if isinstance(va, np.ndarray):
+                assert va.shape == vb.shape and np.array_equal(va, vb), (k, f.name)
+            else:
+                assert va == vb, (k, f.name)
+        assert ra.sigma is ra.sigma and ra.S.shape == (Y.shape[1],) * 2
+        assert ra.std(a.names[-1]) == rb.std(b.names[-1])
+    assert a.steps == b.steps and np.array_equal(a.z, b.z) and np.array_equal(a.P, b.P)
+    r = dataclasses.replace(ra, nis=1.0)          # constructed from fields: an ordinary one
+    assert r.nis == 1.0 and np.array_equal(r.sigma, ra.sigma)

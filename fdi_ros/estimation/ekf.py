@@ -64,6 +64,43 @@ class StepResult:
         return float(self.sigma[self.names.index(name)])
 
 
+class _Packed:
+    """A :class:`StepResult` field of :class:`PackedStepResult` cut from the packed output
+    buffer on first access (a view, as the eager result's), then stored on the instance (a
+    non-data descriptor: later reads are plain attribute reads, assignment works as usual)."""
+
+    __slots__ = ("name", "k")
+
+    def __init__(self, k: int):
+        self.k = k
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        sl, shape = obj._lay[self.k]
+        v = obj._o[sl]
+        if shape is not None:
+            v = v.reshape(shape)
+        obj.__dict__[self.name] = v
+        return v
+
+
+class PackedStepResult(StepResult):
+    """The compiled path's :class:`StepResult` for a clean sample: ``t``, ``z``, ``nis``, the
+    names set, ``sigma``, ``innovation`` and ``S`` views of the step's copy of the packed
+    output ``_o`` made when first read (``_lay``: their (slice, shape)); ``reset`` and
+    ``guard_tripped`` False. Equal in every field to the eager result; built by
+    ``estimation.fast.FastPath.step`` (constructed with the :class:`StepResult` fields, e.g.
+    by ``dataclasses.replace``, it is an ordinary one)."""
+
+    sigma = _Packed(0)
+    innovation = _Packed(1)
+    S = _Packed(2)
+
+
 class ParameterEKF:
     """EKF parameter estimator for one model and one :class:`EKFConfig`."""
 

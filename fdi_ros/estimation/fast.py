@@ -25,6 +25,8 @@ from ..models.actuator_jit import njit
 
 BACKENDS = ("numpy", "numba", "auto")
 _F8 = np.dtype(np.float64)
+_ND = np.ndarray
+_new = object.__new__
 _ekf = None   # fdi_ros.estimation.ekf, bound by FastPath (circular import)
 
 
@@ -1204,6 +1206,11 @@ class FastPath:
         self._kcode = 1 if self.kind == "soft" else 0
         self._last_dt = None
         self._last_ns = 1
+        self._ns_of: dict = {}                    # dt -> sub-steps (the plain rule, _nsteps)
+        self._linear = self.kind == "linear"
+        # PackedStepResult's lazy fields (sigma, innovation, S): (slice, shape) of the output
+        self._lay = ((slice(n, 2 * n), None), (slice(2 * n, self._i_S), None),
+                     (slice(self._i_S, self._i_nis), self._S_shape))
         c = ekf.config
         self._max_gap = c.max_gap if c.max_gap > 0 else math.inf
         self._guard_on = c.guard_nis > 0
@@ -1285,7 +1292,67 @@ class FastPath:
                                           self.Bu, self.Ft, self.thidx, self.nx, Phi, Qd)
 
     def step(self, t, y, u):
-        """``ParameterEKF.step`` in one compiled call, or None when the plain step must run
+        """``ParameterEKF.step`` for the usual sample in few Python operations: a filter
+        already started, ``t`` a Python float with ``0 < t − t_prev ≤ max_gap`` (finite),
+        y and u float64 vectors of the model's sizes. Anything else goes to
+        :meth:`_step_checked` (the complete checks, the plain path's errors in its order),
+        and so do a refused or non-finite result and the NIS guard (:meth:`_step_tail`).
+        The result is a :class:`~fdi_ros.estimation.ekf.PackedStepResult` (σ, innovation and
+        S cut from the step's copy of the output buffer when first read)."""
+        ekf = self.ekf
+        tp = ekf.t
+        if (tp is None or type(t) is not float or type(y) is not _ND or type(u) is not _ND
+                or y.dtype is not _F8 or u.dtype is not _F8 or y.shape != self._yshape
+                or u.shape != self._ushape or self._bounded):
+            return self._step_checked(t, y, u)
+        dt = t - tp
+        if not (0.0 < dt < math.inf and dt <= self._max_gap):
+            return self._step_checked(t, y, u)
+        if dt == self._last_dt:
+            ns = self._last_ns
+        else:
+            ns = self._ns_of.get(dt)
+            if ns is None or self._linear:
+                ns = self._new_dt(dt)
+            else:
+                self._last_dt = dt
+                self._last_ns = ns
+        nis = step_packed(ekf.z, ekf.P, ekf.u, u, y, dt, True, ns, self.thidx, self.C, self.W,
+                          self.out)
+        if nis != nis or self._guard_on:          # not finite, input refused, or a guard
+            return self._step_tail(t, y, u, False)
+        o = self.out.copy()
+        ekf.t = t
+        ekf.u = u
+        ekf.steps += 1
+        r = _new(_ekf.PackedStepResult)
+        r.t = t
+        r.z = o[:self._n]
+        r.nis = nis
+        r.names = ekf.names
+        r.output_names = ekf.output_names
+        r._o = o
+        r._lay = self._lay
+        return r
+
+    def _new_dt(self, dt: float) -> int:
+        """The sub-steps for a new time step (cached per dt) and, for the linear model, its
+        (Φ, Qd) in the packed constants."""
+        ns = self._ns_of.get(dt)
+        if ns is None:
+            if len(self._ns_of) > 256:
+                self._ns_of.clear()
+            ns = self._ns_of[dt] = self._nsteps(dt)
+        if self._linear:
+            self._set_linear_disc(dt)
+        self._last_dt = dt
+        self._last_ns = ns
+        return ns
+
+    def _step_checked(self, t, y, u):
+        """:meth:`step` for any input (the first sample, a time stamp that is not a Python
+        float, an input that is not a float64 vector of the right size, a time step not in
+        (0, max_gap]). ``ParameterEKF.step`` in one compiled call, or None when the plain step must run
         (bounds on θ). Same checks and errors (they are delegated to ``ParameterEKF._check``
         / ``_check_gap`` whenever an input looks wrong, in the plain order: gap, measurement,
         command, time), same guard (``ParameterEKF._guard``), same overflow handling
