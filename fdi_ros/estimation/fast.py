@@ -1039,7 +1039,10 @@ def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx
     return nis, finite
 
 
-#: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS`` + derived)
+#: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS`` + derived:
+#: ``exp(imax/aw_di)`` and the reciprocals of ``actuator_jit.RECIPROCALS``). numba compiles
+#: it, and ``actuator_jit``'s functions inlined here, into this module's cache, which is keyed
+#: on this file alone: a change there needs a change here too, or stale kernels are loaded
 _NQ = aj.NQ
 #: header of the packed constants: model kind (1 soft, 0 linear), RK4 (1/0), Van Loan (1/0),
 #: nx, s2 (the scalars ``step_packed`` would otherwise take as arguments)

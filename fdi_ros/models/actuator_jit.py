@@ -5,7 +5,9 @@ expression by expression (same operation order, no fastmath), on scalars and pre
 arrays, so the fast estimator (:mod:`fdi_ros.estimation.fast`) computes what the plain NumPy
 path computes up to the last-bit differences of ``tanh`` and of summation order (the
 right-hand side's anti-windup gate takes its logistics from two ``exp`` instead of three
-``tanh``, :func:`aw_gate_g`: the same function, rounded differently). The
+``tanh``, :func:`aw_gate_g`: the same function, rounded differently; and the right-hand
+side multiplies by the reciprocals of the parameters it divides by, :data:`RECIPROCALS`:
+rounded differently too, the Jacobian divides as the NumPy model does). The
 physical parameters travel as one float array in the order of :data:`SOFT_PARAMS`
 (:func:`soft_param_array`). The linear model needs no compiled closed form: its constant
 ``A``, ``Bp``, ``Bu`` are passed as arrays. This module imports numba; callers check
@@ -38,19 +40,30 @@ SOFT_PARAMS = ("Kr", "taui", "imax", "kg", "dg", "N", "Kq", "bm", "Qcm", "vsmoot
                "Qcl", "Jl", "tauf", "antiwindup", "aw_di", "aw_de")
 
 
-#: length of the packed parameter array: :data:`SOFT_PARAMS`, then the derived constant
-#: ``exp(imax/aw_di)`` of :func:`aw_gate_g` (``inf`` when it overflows: the tanh form is used)
-NQ = len(SOFT_PARAMS) + 1
-#: slot of that constant (right after the parameters, whatever their number)
+#: parameters whose reciprocals the right-hand side multiplies by (:func:`soft_rhs`,
+#: :func:`aw_gate_g`) instead of dividing by them
+RECIPROCALS = ("taui", "imax", "vsmooth", "N", "Jm", "Jl", "tauf", "aw_di", "aw_de")
+#: slot of the derived constant ``exp(imax/aw_di)`` of :func:`aw_gate_g` (``inf`` when it
+#: overflows: the tanh form is used), right after the parameters whatever their number
 _AWC = len(SOFT_PARAMS)
+#: first slot of the reciprocals ``1/p`` for p in :data:`RECIPROCALS` (in that order)
+_RCP = _AWC + 1
+#: length of the packed parameter array: :data:`SOFT_PARAMS`, ``exp(imax/aw_di)``, the
+#: reciprocals
+NQ = _RCP + len(RECIPROCALS)
 
 
 def soft_param_array(params) -> np.ndarray:
     """The :class:`ActuatorParams` values in :data:`SOFT_PARAMS` order, then the derived
-    constant ``exp(imax/aw_di)`` (slot ``len(SOFT_PARAMS)``, read by :func:`aw_gate_g`)."""
+    constant ``exp(imax/aw_di)`` (slot ``_AWC``, read by :func:`aw_gate_g`) and the
+    reciprocals of :data:`RECIPROCALS` (from slot ``_RCP``, read by :func:`soft_rhs` and
+    :func:`aw_gate_g`)."""
     q = [float(getattr(params, k)) for k in SOFT_PARAMS]
     r = float(params.imax) / float(params.aw_di)
     q.append(math.exp(r) if r < 700.0 else math.inf)
+    with np.errstate(divide="ignore"):
+        q.extend(float(np.divide(1.0, float(getattr(params, k)))) for k in RECIPROCALS)
+    assert len(q) == NQ
     return np.array(q, float)
 
 
@@ -84,38 +97,46 @@ def aw_gate_g(q, i_ref, e):
     exponential taken is that of ``−|i_ref|/aw_di`` (≤ 1: no overflow; it underflows to 0
     where the far logistic is 0). Equal to the tanh form up to rounding (a few ulp; the
     RK4 step of ``fast.py`` moved by ≤ 5e-17 of each state's range on the shipped bags);
-    the tanh form when ``c`` overflows (``imax/aw_di ≥ 700``)."""
+    the tanh form when ``c`` overflows (``imax/aw_di ≥ 700``). The divisions by aw_di and
+    aw_de are products with their reciprocals (``q[_RCP + 7]``, ``q[_RCP + 8]``)."""
     c = q[_AWC]
     if not c < math.inf:
         return aw_gate(q, i_ref, e)[0]
     aw = q[14]
-    wi = q[15]
-    we = q[16]
+    rwi = q[_RCP + 7]
+    rwe = q[_RCP + 8]
     if i_ref >= 0.0:
-        E = math.exp(-i_ref / wi)
+        E = math.exp(-i_ref * rwi)
         Lp = 1.0 / (1.0 + c * E)          # L((i_ref − imax)/wi)
         Ln = E / (E + c)                  # L((−i_ref − imax)/wi)
     else:
-        E = math.exp(i_ref / wi)
+        E = math.exp(i_ref * rwi)
         Ln = 1.0 / (1.0 + c * E)
         Lp = E / (E + c)
-    Le = 1.0 / (1.0 + math.exp(-e / we))
+    Le = 1.0 / (1.0 + math.exp(-e * rwe))
     return aw * (Lp * Le + Ln * (1.0 - Le))
 
 
 @njit(cache=True, nogil=True)
 def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
-    """Soft model ``f`` on scalars with ``f_a = p0``, ``Q_l = p2``: the six derivatives."""
-    Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, vs, Jm, Qcl, Jl, tauf = (
-        q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12], q[13])
+    """Soft model ``f`` on scalars with ``f_a = p0``, ``Q_l = p2``: the six derivatives.
+    Every division by a parameter is a product with its reciprocal (:data:`RECIPROCALS`,
+    packed from ``q[_RCP]``): a division takes several times a product's latency and the
+    80 right-hand sides of a step are latency-bound; the results move by an ulp or so
+    against ``SoftActuator.f`` (which divides), far inside the compiled path's 1e-9."""
+    Kr, imax, kg, dg, N, Kq, bm, Qcm, Qcl = q[0], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[11]
+    r = _RCP
+    rtaui, rimax, rvs, rN, rJm, rJl, rtauf = q[r], q[r + 1], q[r + 2], q[r + 3], q[r + 4], \
+        q[r + 5], q[r + 6]
     e = n_f - n_m
-    i_ref = Kr * (e + i2 / taui) + p0
-    i_m = imax * math.tanh(i_ref / imax)
+    i_ref = Kr * (e + i2 * rtaui) + p0
+    i_m = imax * math.tanh(i_ref * rimax)
     g = aw_gate_g(q, i_ref, e)
-    Qg = kg * (s0 - s_l) + dg * (n_m / N - n_l)
-    dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m / vs) - Qg / N) / Jm
-    dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l / vs)) / Jl
-    return (u0 - n_f) / tauf, e * (1.0 - g), dn_m, dn_l, n_m / N, n_l
+    n_mN = n_m * rN
+    Qg = kg * (s0 - s_l) + dg * (n_mN - n_l)
+    dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m * rvs) - Qg * rN) * rJm
+    dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l * rvs)) * rJl
+    return (u0 - n_f) * rtauf, e * (1.0 - g), dn_m, dn_l, n_mN, n_l
 
 
 @njit(cache=True, nogil=True)
