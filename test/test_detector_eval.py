@@ -157,6 +157,8 @@ def test_invalid_estimate_gives_error_status_not_crash():
       "actuator_current.C": 1.0}, "actuator_current.direction"),
     ({"faults": ["actuator_current"], "actuator_current.rule": "load_baseline", "actuator_current.C": 1.0,
       "actuator_current.direction": 1, "actuator_current.load_margin": -1}, "actuator_current.load_margin"),
+    ({"faults": ["actuator_current"], "actuator_current.rule": "load_baseline", "actuator_current.C": 1.0,
+      "actuator_current.direction": 1, "actuator_current.load_clear": 1.5}, "actuator_current.load_clear"),
 ])
 def test_detector_config_errors(params, needle):
     with pytest.raises(DetectorConfigError, match=needle):

@@ -120,6 +120,10 @@ class FaultRule:
             raise DetectorConfigError(f"{fault}.direction: the load_baseline rule needs the fault's "
                                       f"sign, +1 or -1 (a load is the opposite sign), got "
                                       f"{d.get('direction', 0)!r}")
+        if num("load_clear", 0.0, 0.5) > 1.0:
+            raise DetectorConfigError(f"{fault}.load_clear: a fraction of load_margin in [0, 1] (the "
+                                      f"load is over once the estimate is back within it), got "
+                                      f"{d['load_clear']!r}")
         gate_param = d.get("step_gate_param", "")
         if not isinstance(gate_param, str):
             raise DetectorConfigError(f"{fault}.step_gate_param: expected the name of an estimate "
