@@ -60,8 +60,14 @@ class Pipeline:
         self.tmp = tmp
         self.est = estimator_params()
         self.det = dict(DETECTOR)
+        # pairing_timeout 1 s: these tests compare with the offline run bit for bit, where every
+        # measurement has its own command; a stall of the command stream longer than the
+        # timeout legitimately holds the previous command (a CI run saw one 0.1 s stall right
+        # after an estimator restart: "no speed command arrived for the measurement at
+        # 1.63 s"). Holding itself is tested in test_reliability_ros (timeout 0.05 s).
         self.pfile = write_params_file(tmp / "params.yaml", {
-            "estimator": dict(self.est, diagnostics_period=0.2), "detector": self.det})
+            "estimator": dict(self.est, diagnostics_period=0.2, pairing_timeout=1.0),
+            "detector": self.det})
         self.listener = listener or Listener(estimate_topics=[
             (ns + "/" if ns else "") + "fdi/estimate" for ns in namespaces])
         self.namespaces = list(namespaces)

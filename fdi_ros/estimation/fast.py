@@ -451,47 +451,9 @@ def _mm_bt(A, B, C):
 
 @njit(cache=True, nogil=True)
 def _lu_solve_ws(A, B, LU, X):
-    """X = A⁻¹ B by LU with partial pivoting (``_lu_solve`` into buffers)."""
-    n = A.shape[0]
-    m = B.shape[1]
-    for i in range(n):
-        for j in range(n):
-            LU[i, j] = A[i, j]
-        for j in range(m):
-            X[i, j] = B[i, j]
-    for k in range(n):
-        piv = k
-        big = abs(LU[k, k])
-        for i in range(k + 1, n):
-            v = abs(LU[i, k])
-            if v > big:
-                big = v
-                piv = i
-        if piv != k:
-            for j in range(n):
-                t = LU[k, j]
-                LU[k, j] = LU[piv, j]
-                LU[piv, j] = t
-            for j in range(m):
-                t = X[k, j]
-                X[k, j] = X[piv, j]
-                X[piv, j] = t
-        d = LU[k, k]
-        for i in range(k + 1, n):
-            f = LU[i, k] / d
-            if f != 0.0:
-                LU[i, k] = f
-                for j in range(k + 1, n):
-                    LU[i, j] -= f * LU[k, j]
-                for j in range(m):
-                    X[i, j] -= f * X[k, j]
-    for k in range(n - 1, -1, -1):
-        d = LU[k, k]
-        for j in range(m):
-            s = X[k, j]
-            for i in range(k + 1, n):
-                s -= LU[k, i] * X[i, j]
-            X[k, j] = s / d
+    """X = A⁻¹ B by LU with partial pivoting (``_lu_solve`` into buffers): the block solver
+    with every row a pivot row (``ns = n``), the same operations."""
+    _lu_solve_blk(A, B, LU, X, A.shape[0])
 
 
 @njit(cache=True, nogil=True)
