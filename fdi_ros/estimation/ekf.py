@@ -341,6 +341,20 @@ class ParameterEKF:
                                  "finite: absurd measurement or command): filter re-initialised")
         return res
 
+    def set_input(self, u) -> None:
+        """Replace the stored command, the one :meth:`step` applies from the last sample's
+        time on (the speed command n_ref is held over the sample, zero-order hold): the
+        prediction of the next step integrates with it. The estimate of a sample depends
+        only on the commands before it, so a caller that steps with a provisional command
+        (the estimator node, when the command of the measurement's stamp has not arrived
+        yet) puts the final one here before the next step: ``step(t, y, u_prov)`` then
+        ``set_input(u)`` leaves the filter exactly as ``step(t, y, u)``. Checked as the
+        command of :meth:`step` (same messages); raises :class:`RejectedSample` with the
+        filter untouched. Only ``u`` is replaced (before the first step it is overwritten
+        by that step's command). Works for every backend: the compiled paths read the
+        stored command at the next step."""
+        self.u = self._check("command", u, self.model.nu)
+
     def _check_gap(self, t) -> None:
         if self.t is not None and self.config.max_gap > 0:
             try:

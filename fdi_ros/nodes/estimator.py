@@ -6,11 +6,18 @@ to :meth:`EKFConfig.from_dict` and validated at start-up; the shipped file named
 ``NODE_PARAMS``. It subscribes ``actuator/joint_states`` and ``actuator/speed_command``
 (relative names; for a ``rotor`` preset ``rotor/displacements`` and ``rotor/shaft``: the
 message → y / command → u mapping is chosen by the model kind, ``adapters.py``) and pairs each measurement with the command of the same or latest earlier
-stamp: a measurement waits in a queue until a command stamped at or after it has arrived
-(the two topics are separate DDS streams, so the command of the same stamp may arrive just
-after the measurement), or, if the command stream falls silent for ``pairing_timeout``
-seconds (steady clock), it is paired with the latest earlier command ("held", counted and
-warned). Each accepted measurement yields one ``fdi/estimate`` message stamped with the
+stamp, as offline. The command of a stamp is final when a command stamped at or after it
+has arrived (the two topics are separate DDS streams, so the command of the same stamp may
+arrive just after the measurement), or, if the command stream falls silent for
+``pairing_timeout`` seconds (steady clock), the latest earlier command is held ("held",
+counted and warned). The estimate of measurement k does not depend on its own command
+(``ParameterEKF.step`` predicts over (t_{k-1}, t_k] with the command stored at t_{k-1} and
+stores u_k for the next interval): measurement k is stepped and its estimate published as
+soon as the command of t_{k-1} is final, with the latest command known at or before t_k as a
+provisional one; once the command of t_k is final it replaces the provisional one
+(``ParameterEKF.set_input``) before the next step, so the results equal the offline run bit
+for bit. Until a usable command has been seen since a (re)start, a measurement waits in a
+queue for its own command (whether it is used at all depends on it). Each accepted measurement yields one ``fdi/estimate`` message stamped with the
 measurement stamp (encoding in ``_common``). Repeated and slightly out-of-order stamps are
 dropped and counted; a jump back by more than ``time_jump_threshold`` (a looped bag) resets
 the filter; a stamp more than ``max_gap`` (EKF parameter) ahead is held: dropped if the
@@ -188,6 +195,9 @@ def _node_class():
 
         def _init_state(self):
             self.pending = deque()       # (t_ns, stamp, y, steady arrival)
+            # the last stepped measurement whose command is not final yet:
+            # (t_ns, steady arrival, provisional command, step accepted) or None
+            self.open = None
             # command timelines: a jump back by more than time_jump_threshold (a looped bag)
             # opens a new segment; measurements pair within segs[0] until they jump too
             self.segs = deque([([], [])])   # (stamps ns increasing, values)
@@ -355,7 +365,7 @@ def _node_class():
             self._drain()
 
         def on_pairing_timer(self):
-            if self.pending:
+            if self.pending or self.open is not None:
                 self._take_queued_commands()
                 self._drain(check_timeout=True)
 
@@ -387,32 +397,98 @@ def _node_class():
             self.epoch_ns = None
             self.u_last = None
             self.pending.clear()
+            self.open = None
             self._why.clear()
 
         # ------------------------------------------------------------ processing
         def _drain(self, check_timeout=False, force=False):
+            """Process what can be processed. The estimate of measurement k depends on the
+            commands before t_k only (the filter predicts over (t_{k-1}, t_k] with the command
+            in force there, ParameterEKF.step): k is stepped as soon as the command of
+            t_{k-1} is final (``open`` resolved), with the latest command at or before t_k as
+            a provisional one; when the command of t_k is final (a command stamped at or
+            after t_k arrived, or held as before), it replaces the provisional one
+            (``ParameterEKF.set_input``) before the next step. Until a usable command has
+            been seen since a (re)start (``u_last`` None) a measurement waits for its own
+            command as before, so whether it is used at all is decided as offline."""
             now = time.monotonic()
-            to = self.p["pairing_timeout"]
-            while self.pending:
-                t_ns, stamp, y, arrived = self.pending[0]
-                ts = self.segs[0][0]
-                if ts and ts[-1] >= t_ns:
-                    held = False
-                elif len(self.segs) > 1:            # no more commands for this timeline
-                    held = True
-                elif check_timeout and now - arrived >= to and (
-                        self.last_cmd_arrival is None or now - self.last_cmd_arrival >= to):
-                    held = True
-                elif force or len(self.pending) > self.p["qos_depth"]:
-                    held = True
-                else:
+            pending = self.pending
+            while True:
+                op = self.open
+                if op is not None:
+                    held = self._final(op[0], op[1], now, check_timeout, force, len(pending) + 1)
+                    if held is None:
+                        return
+                    self.open = None
+                    self._finalize(op, held)
+                if not pending:
                     return
-                self.pending.popleft()
-                self._process(t_ns, stamp, y, held)
+                t_ns, stamp, y, arrived = pending[0]
+                if self.u_last is not None:
+                    u = self._provisional(t_ns)
+                    if u is not None:
+                        pending.popleft()
+                        self.open = (t_ns, arrived, u, self._process(t_ns, stamp, y, u))
+                        continue
+                held = self._final(t_ns, arrived, now, check_timeout, force, len(pending))
+                if held is None:
+                    return
+                pending.popleft()
+                u = self._resolve(t_ns, held)
+                if u is not None:
+                    self._process(t_ns, stamp, y, u)
 
-        def _process(self, t_ns, stamp, y, held):
+        def _final(self, t_ns, arrived, now, check_timeout, force, waiting):
+            """Whether the command for the stamp t_ns is final: False (a command stamped at
+            or after it arrived), True (held: the timeline has no more commands, the command
+            stream was silent for pairing_timeout, forced, or more than qos_depth
+            measurements wait), None (not yet)."""
+            ts = self.segs[0][0]
+            if ts and ts[-1] >= t_ns:
+                return False
+            if len(self.segs) > 1:              # no more commands for this timeline
+                return True
+            to = self.p["pairing_timeout"]
+            if check_timeout and now - arrived >= to and (
+                    self.last_cmd_arrival is None or now - self.last_cmd_arrival >= to):
+                return True
+            if force or waiting > self.p["qos_depth"]:
+                return True
+            return None
+
+        def _provisional(self, t_ns):
+            """The latest command at or before t_ns known now (the last valid one used if it
+            is malformed), or None if there is none; nothing counted."""
+            ts, vs = self.segs[0]
+            if ts and ts[-1] <= t_ns:
+                u = vs[-1]
+            else:
+                k = bisect.bisect_right(ts, t_ns) - 1
+                if k < 0:
+                    return None
+                u = vs[k]
+            return u if self.adapter.valid(u) else self.u_last
+
+        def _finalize(self, op, held):
+            """The command of a stepped measurement is final: resolve it as offline (counted,
+            held, last valid one) and, if it is not the provisional one the step stored,
+            replace the stored command before the next step."""
             from ..estimation.ekf import RejectedSample
 
+            t_ns, _, u_prov, stepped = op
+            u = self._resolve(t_ns, held)
+            if u is None or not stepped or u == u_prov:
+                return
+            try:
+                self.ekf.set_input(self.adapter.u_vector(u, t_ns))
+            except RejectedSample as e:
+                self.last_problem = (f"the command for the measurement at {t_ns / 1e9:.6f} s "
+                                     f"is not usable ({e}): the provisional one is kept")
+                self._warn("setinput", self.last_problem)
+
+        def _resolve(self, t_ns, held):
+            """The command for the measurement at t_ns (latest stamp at or before it; the last
+            valid one if that is malformed), counted and warned; None: not used."""
             c = self.counts
             ts, vs = self.segs[0]
             k = bisect.bisect_right(ts, t_ns) - 1
@@ -420,7 +496,7 @@ def _node_class():
                 c["no_command"] += 1
                 self._warn("nocmd", f"no speed command at or before {t_ns / 1e9:.6f} s on "
                                     f"{self.p['command_topic']}: measurement not used")
-                return
+                return None
             if held:
                 c["commands_held"] += 1
                 self._warn("held", f"no speed command arrived for the measurement at "
@@ -430,11 +506,19 @@ def _node_class():
                 if self.u_last is None:
                     c["no_command"] += 1
                     self._warn("nocmd", f"no valid speed command at or before {t_ns / 1e9:.6f} s")
-                    return
+                    return None
                 c["commands_held"] += 1
                 self._warn("held", f"invalid speed command at {ts[k] / 1e9:.6f} s: holding the last valid one")
                 u = self.u_last
             self.u_last = u
+            return u
+
+        def _process(self, t_ns, stamp, y, u) -> bool:
+            """Step the filter with the measurement and the command u; publish. True when the
+            step was accepted (the filter holds the command it stored)."""
+            from ..estimation.ekf import RejectedSample
+
+            c = self.counts
             t = (t_ns - self.epoch_ns) / 1e9
             t0 = time.perf_counter()
             try:
@@ -444,7 +528,7 @@ def _node_class():
                 why = self._why.pop(t_ns, None) or str(e)
                 self.last_problem = f"rejected the measurement at {t_ns / 1e9:.6f} s: {why}"
                 self._warn("rej:" + why, self.last_problem)   # each distinct reason logged
-                return
+                return False
             dt = time.perf_counter() - t0
             self.compute.append(dt)
             self.compute_max = max(self.compute_max, dt)
@@ -461,7 +545,7 @@ def _node_class():
                 self._n_pub = 0
             self._n_pub += 1
             if (self._n_pub - 1) % self.p["publish_every"]:
-                return                           # publish_every: the first, then every k-th
+                return True                      # publish_every: the first, then every k-th
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
@@ -471,6 +555,7 @@ def _node_class():
             else:
                 self.pub.publish(encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
                                                  epoch_ns=self.epoch_ns))
+            return True
 
         # ------------------------------------------------------------ diagnostics
         def publish_status(self):
