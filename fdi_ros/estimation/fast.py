@@ -22,6 +22,7 @@ import numpy as np
 
 from ..models import actuator_jit as aj
 from ..models.actuator_jit import njit
+from .jit_cache import guard as _jit_guard
 
 BACKENDS = ("numpy", "numba", "auto")
 _F8 = np.dtype(np.float64)
@@ -1002,9 +1003,8 @@ def _step_ws(kind, z, P, u, y, dt, predict, nsteps, rk4, q, A, Bp, Bu, Ft, thidx
 
 
 #: length of the packed soft-model parameter block (``actuator_jit.SOFT_PARAMS`` + derived:
-#: ``exp(imax/aw_di)`` and the reciprocals of ``actuator_jit.RECIPROCALS``). numba compiles
-#: it, and ``actuator_jit``'s functions inlined here, into this module's cache, which is keyed
-#: on this file alone: a change there needs a change here too, or stale kernels are loaded
+#: ``exp(imax/aw_di)`` and the reciprocals of ``actuator_jit.RECIPROCALS``), a constant of the
+#: compiled kernels (cached with them: see ``_jit_guard`` at the end of this module)
 _NQ = aj.NQ
 #: header of the packed constants: model kind (1 soft, 0 linear), RK4 (1/0), Van Loan (1/0),
 #: nx, s2 (the scalars ``step_packed`` would otherwise take as arguments)
@@ -1507,3 +1507,8 @@ def attach(ekf):
             raise ValueError(f"backend: 'numba' requested but {why}")
         return None
     return FastPath(ekf, kind)
+
+
+# the cached kernels above inline actuator_jit's functions: their on-disk cache is bound to
+# the bytes of this file and of actuator_jit.py (an edit of either recompiles them)
+_jit_guard(globals())
