@@ -34,6 +34,18 @@ def test_persistence_counts():
     assert [s.active for s in st] == [False, False, False, True, True, True, True, True, True, False]
 
 
+def test_warn_messages_say_why_an_exceeding_sample_is_not_an_alarm_yet():
+    r = FaultRule.from_dict("actuator_current", {"C": 1.0, "on_count": 2, "off_count": 1, "warmup": 0.0,
+                                                 "nis_gate": 10.0, "hold": 1})
+    st = _feed(r, [0.9, 2.0, 2.0], nis=[0.0, 0.0, 0.0])
+    assert [s.level for s in st] == [1, 1, 2]
+    assert "approaching fault threshold (0.9 of 1)" in st[0].message
+    assert "above fault threshold (2 > 1), confirming (2 consecutive samples" in st[1].message
+    assert "fault detected since t=0.020 s" in st[2].message
+    gated = _feed(r, [2.0], nis=[50.0])[0]                    # an innovation spike holds it
+    assert gated.level == 1 and gated.gated and "held by a gate" in gated.message
+
+
 def test_rebase_absorbs_changes_with_nis_spikes():
     r = FaultRule.from_dict("actuator_current", {"rule": "rebase", "C": 1.0, "nis_gate": 50, "hold": 2,
                                                  "warmup": 0.0})

@@ -269,9 +269,14 @@ class Detector:
                 level = ERROR
                 msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
                        f"{r.param}={mean:+.4g} {r.unit} ({stat:.1f} > {thr:.1f})")
+            elif stat > thr:
+                level = WARN
+                why = ("held by a gate (reference step or innovation spike)" if gated
+                       else f"confirming ({r.on_count} consecutive samples raise the alarm)")
+                msg = f"{r.label} above fault threshold ({stat:.2g} > {thr:.2g}), {why}"
             elif stat > r.warn_fraction * thr:
                 level = WARN
-                msg = f"{r.label} approaching fault threshold ({stat:.1f} of {thr:.1f})"
+                msg = f"{r.label} approaching fault threshold ({stat:.2g} of {thr:.2g})"
             else:
                 level = OK
                 msg = f"{r.label} OK"

@@ -219,7 +219,12 @@ def _node_class():
         def _status_fields(self, s, level=None, message=None):
             rule = self._rules[s.fault]
             lv = s.level if level is None else level
-            bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
+            # the level on the estimate's own scale where the alarm starts: C·σ (threshold,
+            # rebase, vector; ± for two-sided rules), b + C (load_baseline: above the no-load baseline)
+            if rule.rule == "load_baseline" and math.isfinite(s.bound):
+                bound = s.bound
+            else:
+                bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
             onset = math.nan if s.onset is None else (self.epoch_ns or 0) / 1e9 + s.onset
             pairs = [("estimate", s.estimate), ("sigma", s.sigma), ("threshold", bound),
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),

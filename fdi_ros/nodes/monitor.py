@@ -161,8 +161,12 @@ def main(argv=None) -> int:
                     v = status_values(s)
                     t = (st - first) / 1e9 if lv != 3 else math.nan
                     when = f"t={t:7.3f} s" if lv != 3 else "t=   --   "
+                    thr = float(v.get('threshold', 'nan'))
+                    # two-sided σ thresholds are ±C·σ; a baseline rule's is one level (b + C)
+                    shown = (f"alarm above {thr:+.4g}" if v.get("rule") == "load_baseline"
+                             else f"threshold ±{thr:.4g}")
                     print(f"  {when}  {label:<16} {LEVELS.get(lv, lv):<5}  estimate "
-                          f"{float(v.get('estimate', 'nan')):+.4g}  threshold ±{float(v.get('threshold', 'nan')):.4g}"
+                          f"{float(v.get('estimate', 'nan')):+.4g}  {shown}"
                           f"  ({s.message})", flush=True)
             seen[0] = len(new)
             return last_stamp in seq and len(seq[last_stamp]) >= 1
