@@ -51,6 +51,7 @@ setup(
             "replay = fdi_ros.nodes.replay:main",
             "estimator = fdi_ros.nodes.estimator:main",
             "detector = fdi_ros.nodes.detector:main",
+            "pair = fdi_ros.nodes.pair:main",
         ],
     },
 )

@@ -14,6 +14,7 @@ COMMANDS = {
     "replay": ("nodes", "replay", "publish a bag's messages at their recorded times"),
     "estimator": ("nodes", "estimator", "EKF parameter estimator node"),
     "detector": ("nodes", "detector", "fault detector node publishing /diagnostics"),
+    "pair": ("nodes", "pair", "estimator + detector composed in one process (one executor)"),
     "monitor": ("nodes", "monitor", "replay a bag through estimator and detector and print diagnostics"),
     # offline tools (fdi_ros.tools)
     "eval": ("tools", "eval", "evaluate estimator + detector on bags (offline)"),

@@ -233,7 +233,7 @@ def test_colcon_style_install(ros_env, tmp_path):
                         "--record", str(tmp_path / "record.txt")],
                        cwd=src, capture_output=True, text=True, env=dict(os.environ), timeout=120)
     assert r.returncode == 0, r.stderr[-3000:]
-    for exe in ("replay", "estimator", "detector"):
+    for exe in ("replay", "estimator", "detector", "pair"):
         p = prefix / "lib" / "fdi_ros" / exe
         assert p.is_file() and os.access(p, os.X_OK), sorted(os.listdir(prefix / "lib"))
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "fdi_ros").is_file()

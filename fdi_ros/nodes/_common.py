@@ -25,15 +25,22 @@ ROS_BUILTIN_PARAMS = {"use_sim_time", "start_type_description_service"}
 
 
 class StartupError(Exception):
-    """A node cannot start: bad parameter, missing file. The message is shown as is."""
+    """A node cannot start: bad parameter, missing file. The message is shown as is, after
+    ``<prog>: error:``; ``prog`` names the node it belongs to when several share a process
+    (the composed pair), so the line is the same as the standalone node's."""
+
+    def __init__(self, msg, prog=None):
+        super().__init__(msg)
+        self.prog = prog
 
 
 # ----------------------------------------------------------------------------- running
 def run_node(prog: str, args, build, spin=True) -> int:
     """Initialise rclpy with ``args``, build the node with ``build(context)``, spin it.
 
-    ``build`` returns a node (spun until shutdown) or, when ``spin`` is False, an object
-    with ``run() -> int`` (the replay). Returns the process exit code."""
+    ``build`` returns a node, or a list of nodes (the composed pair: one executor for all,
+    their ``executor_kind`` must agree), spun until shutdown, or, when ``spin`` is False, an
+    object with ``run() -> int`` (the replay). Returns the process exit code."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -48,28 +55,31 @@ def run_node(prog: str, args, build, spin=True) -> int:
         try:
             node = build()
         except StartupError as e:
-            print(f"{prog}: error: {e}", file=sys.stderr)
+            print(f"{e.prog or prog}: error: {e}", file=sys.stderr)
             return 2
         except ValueError as e:  # rclpy refuses some parameter values while declaring them
             print(f"{prog}: error: {_one_line(e)}", file=sys.stderr)
             return 2
         if not spin:
             return int(node.run() or 0)
+        nodes = list(node) if isinstance(node, (list, tuple)) else [node]
         ex = SingleThreadedExecutor()
-        ex.add_node(node)
-        if getattr(node, "executor_kind", "single") == "lean":
-            spin_lean(node, ex)
+        for n in nodes:
+            ex.add_node(n)
+        if getattr(nodes[0], "executor_kind", "single") == "lean":
+            spin_lean(nodes, ex)
         else:
             ex.spin()
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except Exception:
-                pass
+        for n in (node if isinstance(node, (list, tuple)) else [node]):
+            if n is not None:
+                try:
+                    n.destroy_node()
+                except Exception:
+                    pass
         rclpy.try_shutdown()
 
 
@@ -80,7 +90,8 @@ EXECUTORS = ("lean", "single")
 
 
 def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
-    """Spin ``node`` with a lean loop instead of ``executor.spin()``.
+    """Spin ``node`` (or a list of nodes of one context: one wait set for all of them, the
+    first node's entities first) with a lean loop instead of ``executor.spin()``.
 
     rclpy's SingleThreadedExecutor rebuilds its wait set in Python on every wake (every
     subscription, timer, service, QoS event handler and guard condition of the node, through
@@ -102,8 +113,13 @@ def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.subscription import Subscription
 
-    ctx = node.context
+    nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+    ctx = nodes[0].context
     with_info = Subscription.CallbackType.WithMessageInfo
+
+    def entities():
+        return ([x for n in nodes for x in n.subscriptions], [x for n in nodes for x in n.timers],
+                [x for n in nodes for x in n.services])
 
     def housekeeping():
         for _ in range(64):      # every ready entity, one callback each (bounded)
@@ -116,7 +132,7 @@ def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
                 raise handler.exception()
 
     while ctx.ok():
-        subs, timers, srvs = list(node.subscriptions), list(node.timers), list(node.services)
+        subs, timers, srvs = entities()
         sizes = (len(subs), len(timers), len(srvs))
         with ExitStack() as stack:
             for e in subs + timers + srvs:
@@ -167,8 +183,7 @@ def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
                     housekeeping()
                     if not ctx.ok():
                         raise ExternalShutdownException()
-                    if sum(1 for _ in node.subscriptions) != sizes[0] or \
-                            sum(1 for _ in node.timers) != sizes[1] or sum(1 for _ in node.services) != sizes[2]:
+                    if tuple(map(len, entities())) != sizes:
                         break            # entities added or removed: rebuild the wait set
 
 
@@ -218,6 +233,27 @@ def check_sched_params(p) -> None:
                            f"got {p.get('executor')!r}")
 
 
+#: while not None (``deferred_sched``): apply_sched records its calls here instead of acting
+_SCHED_DEFERRED = None
+
+
+class deferred_sched:
+    """``with deferred_sched() as calls:`` nodes constructed inside call :func:`apply_sched`
+    as usual, but nothing is applied: each call is recorded in ``calls`` as
+    ``(priority, cpus)`` (and answers "deferred"), so that a process holding several nodes
+    (the composed pair) applies the scheduling once, after all of them exist."""
+
+    def __enter__(self):
+        global _SCHED_DEFERRED
+        self.calls = []
+        _SCHED_DEFERRED = self.calls
+        return self.calls
+
+    def __exit__(self, *exc):
+        global _SCHED_DEFERRED
+        _SCHED_DEFERRED = None
+
+
 def apply_sched(priority: int, cpus=(), logger=None) -> str:
     """Put every thread of this process (rclpy's and the DDS threads already started; threads
     started later inherit it) under SCHED_FIFO ``priority`` (0: leave the scheduler alone)
@@ -226,6 +262,9 @@ def apply_sched(priority: int, cpus=(), logger=None) -> str:
     (the nodes report it in their status)."""
     import os
 
+    if _SCHED_DEFERRED is not None:
+        _SCHED_DEFERRED.append((priority, list(cpus)))
+        return "deferred"
     tids = []
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]

@@ -260,9 +260,11 @@ class _RawListener:
 class _Pipeline:
     """Estimator + detector processes and a :class:`_RawListener` on their topics, the
     measurements and the estimates. ``node_args``: extra ``--ros-args`` of both nodes
-    (e.g. ``-p sched_priority:=50``), ``per_node``: {node: extra ``--ros-args`` of that one}."""
+    (e.g. ``-p sched_priority:=50``), ``per_node``: {node: extra ``--ros-args`` of that one}.
+    ``composed``: both nodes in one process, the composed ``pair`` (``nodes/pair.py``), with
+    the same parameter file (``node_args`` apply to both nodes; ``per_node`` to the pair)."""
 
-    def __init__(self, tmp: str, backend: str = "numba", node_args=(), per_node=None):
+    def __init__(self, tmp: str, backend: str = "numba", node_args=(), per_node=None, composed=False):
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
@@ -285,7 +287,7 @@ class _Pipeline:
         per_node = per_node or {}
         self.procs = [NodeProcess(k, ["--params-file", str(self.pfile), *node_args, *per_node.get(k, ())],
                                   log_dir=tmp, name=k)
-                      for k in ("estimator", "detector")]
+                      for k in (("pair",) if composed else ("estimator", "detector"))]
 
         def ready():
             if any(p.poll() is not None for p in self.procs):
@@ -659,7 +661,8 @@ def run(name: str, quick: bool) -> dict:
             return run_multi(tmp, quick)
         if name == "pipeline_memory":
             return run_memory(tmp, quick)
-        pl = _Pipeline(tmp)
+        # FDI_BENCH_RATE_PAIR=1: the composed pair (one process) instead of two node processes
+        pl = _Pipeline(tmp, composed=os.environ.get("FDI_BENCH_RATE_PAIR", "0") == "1")
         try:
             rates = [10.0] if quick else [10.0, 20.0, 40.0, 80.0, 160.0]
             rows = []
@@ -718,11 +721,15 @@ def _latency_stats(stamps, seen, meas, est, cmd=None) -> dict:
 #: (``executor:=single raw_cdr:=false``: rclpy's SingleThreadedExecutor, typed messages);
 #: ``shipped`` the nodes' defaults; ``fifo`` the defaults with every process of the measured
 #: path (replay, estimator, detector and the listener) under SCHED_FIFO 50
-#: (``sched_priority:=50``)
+#: (``sched_priority:=50``); ``pair`` the defaults with estimator and detector composed in
+#: one process (``nodes/pair.py``: one rclpy context, one lean executor), ``pair_fifo`` that
+#: under SCHED_FIFO 50. A third element ``"pair"`` marks the composed set-up.
 LATENCY_VARIANTS = {
     "single": (0, ["-p", "executor:=single", "-p", "raw_cdr:=false"]),
     "shipped": (0, []),
     "fifo": (50, []),
+    "pair": (0, [], "pair"),
+    "pair_fifo": (50, [], "pair"),
 }
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
@@ -752,9 +759,9 @@ def run_latency(quick: bool) -> dict:
             continuous_bag(bag, 20.0)
         for rnd in range(rounds):
             for v in names:
-                prio, extra = LATENCY_VARIANTS[v]
+                prio, extra, *kind = LATENCY_VARIANTS[v]
                 sched = ["-p", f"sched_priority:={prio}"] if prio else []
-                pl = _Pipeline(tmp, node_args=sched + extra)
+                pl = _Pipeline(tmp, node_args=sched + extra, composed=kind == ["pair"])
                 own = set_sched(prio) if prio else None      # the listener's threads
                 try:
                     load = loadavg()
