@@ -667,7 +667,10 @@ def run(name: str, quick: bool) -> dict:
             rates = [10.0] if quick else [10.0, 20.0, 40.0, 80.0, 160.0]
             rows = []
             for r in rates:
-                stamps, seen = pl.replay(r)
+                # wait for 2 subscribers (listener + estimator), as pipeline_latency: with 1 the
+                # listener alone could start the replay before the estimator matched (seen with
+                # the pair 23:13: 0/300 and 92/300 diagnosed at 10x, the first 208 never received)
+                stamps, seen = pl.replay(r, wait_n=2)
                 got = sum(1 for s in stamps if s in seen)
                 rows.append({"rate_x": r, "measurements_per_s": 100.0 * r,
                              "published": len(stamps), "diagnosed": got})
