@@ -64,8 +64,10 @@ def test_pair_matches_offline(pair, name):
     assert st and status_values(st[-1][2]).get("scheduling") == "normal scheduler"
 
 
-def test_pair_in_a_namespace(ros_env, tmp_path):
-    p = PairPipeline(tmp_path, namespaces=("left_arm",))
+@pytest.mark.parametrize("executor", ["lean", "single"])
+def test_pair_in_a_namespace(ros_env, tmp_path, executor):
+    """Namespaced; with the lean executor (default) and rclpy's SingleThreadedExecutor."""
+    p = PairPipeline(tmp_path, namespaces=("left_arm",), extra_args=["-p", f"executor:={executor}"])
     try:
         bag = _bag("set4")
         mark = len(p.listener.diagnostics)
@@ -93,11 +95,13 @@ def run_pair(args, timeout=60):
     ({}, {"position_sensor.rule": "magic"}, "detector", "position_sensor.rule"),
     ({"sched_priority": 10}, {"sched_priority": 20}, "pair", "sched_priority"),
     ({"executor": "multi"}, {}, "estimator", "executor"),
+    ({}, {}, "pair", "__node"),
 ])
 def test_pair_bad_parameter_one_line(ros_env, tmp_path, est_change, det_change, prog, needle):
     f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(estimator_params(), **est_change),
                                                 "detector": dict(DETECTOR, **det_change)})
-    rc, out = run_pair(["--params-file", str(f)])
+    extra = ["-r", "__node:=both"] if prog == "pair" and not est_change else []
+    rc, out = run_pair(["--params-file", str(f), *extra])
     assert rc == 2, out
     errs = [ln for ln in out.splitlines() if "error" in ln]
     assert len(errs) == 1 and errs[0].startswith(f"{prog}: error: ") and needle in errs[0], out

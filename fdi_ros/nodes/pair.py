@@ -10,7 +10,9 @@ same loop instead of after a wake of another process.
 
 Parameters: each node reads its own section of the parameter file by node name
 (``/**/estimator:``, ``/**/detector:``); ``-p k:=v`` applies to both, as rcl does for
-every node of a process (``-p estimator:k:=v`` to one). ``-r __ns:=/left_arm`` moves both.
+every node of a process (``-p estimator:k:=v``: that node only, matched in the root
+namespace). ``-r __ns:=/left_arm`` moves both; ``-r __node:=`` would give both one name and
+is refused (``-r estimator:__node:=<name>`` renames one).
 ``sched_priority``, ``cpu_affinity`` and ``executor`` hold for the whole process and are
 applied once, after both nodes exist: a value given (other than the default) in only one
 section applies to the process; two different non-default values are a start-up error.
