@@ -21,6 +21,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from fdi_ros.nodes.adapters import RawJointState, _Header, _Stamp  # noqa: E402
+from _inprocess import RecordingPub, estimator_node  # noqa: E402
 
 N = 240                       # samples of set4 used
 T_NS = 10_000_000
@@ -49,29 +50,8 @@ def data():
 
 @pytest.fixture(scope="module")
 def node(ros_module_env):
-    import fdi_ros.nodes.estimator as est
-
-    args = ["--ros-args", "-p", "preset:=ekf_nl", "-p", "diagnostics_period:=100.0"]
-    rclpy.init(args=["estimator"] + args)
-    n = None
-    try:
-        n = est._node_class()(args)
+    with estimator_node("ekf_nl") as n:
         yield n
-    finally:
-        if n is not None:
-            n.destroy_node()
-        rclpy.try_shutdown()
-
-
-class _Pub:
-    def __init__(self):
-        self.got = []
-
-    def publish(self, r):
-        self.got.append(r)
-
-    def get_subscription_count(self):
-        return 0
 
 
 @pytest.fixture
@@ -83,7 +63,7 @@ def fresh(node, monkeypatch):
                         lambda sec, nsec, r, hw, epoch_ns: (sec * 10**9 + nsec, r.t, r.z.copy(),
                                                             np.array(r.sigma), np.array(r.innovation),
                                                             r.nis))
-    pub = _Pub()
+    pub = RecordingPub()
     monkeypatch.setattr(node, "pub", pub)
     node._init_state()
     node.ekf.reset()

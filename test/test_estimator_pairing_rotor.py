@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from _inprocess import RecordingPub, estimator_node  # noqa: E402
 
 K = 600            # samples of the bag used (0.3 s at 2 kHz)
 
@@ -48,18 +49,8 @@ def streams(bag):
 
 @pytest.fixture(scope="module")
 def node(ros_module_env):
-    import fdi_ros.nodes.estimator as est
-
-    args = ["--ros-args", "-p", "preset:=rotor", "-p", "diagnostics_period:=100.0"]
-    rclpy.init(args=["estimator"] + args)
-    n = None
-    try:
-        n = est._node_class()(args)
+    with estimator_node("rotor") as n:
         yield n
-    finally:
-        if n is not None:
-            n.destroy_node()
-        rclpy.try_shutdown()
 
 
 @pytest.fixture(scope="module")
@@ -77,24 +68,13 @@ def reference(bag, node):
     return out
 
 
-class _Pub:
-    def __init__(self):
-        self.got = []
-
-    def publish(self, r):
-        self.got.append(r)
-
-    def get_subscription_count(self):
-        return 0
-
-
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
 def test_rotor_any_order_gives_the_offline_results(node, streams, reference, monkeypatch, seed):
     import fdi_ros.nodes.estimator as est
 
     monkeypatch.setattr(est, "encode_estimate_cdr",
                         lambda sec, nsec, r, hw, epoch_ns: (r.z.copy(), r.nis))
-    pub = _Pub()
+    pub = RecordingPub()
     monkeypatch.setattr(node, "pub", pub)
     node._init_state()
     node.ekf.reset()
