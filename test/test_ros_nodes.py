@@ -188,7 +188,12 @@ def _irregular_bag(path):
 def test_estimator_input_handling(ros_env, tmp_path):
     bag = tmp_path / "irregular"
     _irregular_bag(bag)
-    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), diagnostics_period=0.2, time_jump_threshold=0.1)})
+    # pairing_timeout 1 s: the counts below are exact, so a command-stream stall longer than
+    # the default 0.1 s on a busy machine (one more measurement held) must not enter them;
+    # one CI dry run timed out here waiting for commands_held == 5
+    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), diagnostics_period=0.2,
+                                                                   time_jump_threshold=0.1,
+                                                                   pairing_timeout=1.0)})
     lis = Listener(estimate_topics=["fdi/estimate"])
     est = NodeProcess("estimator", ["--params-file", str(f)], log_dir=tmp_path)
     try:
