@@ -233,6 +233,69 @@ def check_sched_params(p) -> None:
                            f"got {p.get('executor')!r}")
 
 
+#: node-level parameters of the composed pair (``nodes/pair.py``), declared by both nodes so
+#: that one parameter file serves the pair and the standalone nodes (which ignore them)
+PAIR_PARAMS = {
+    # the pair hands each estimate to its detector in the process, before publishing it on
+    # fdi/estimate (still published, unchanged); false: the detector takes it over DDS
+    "intra_process": True,
+}
+
+
+def check_pair_params(p) -> None:
+    """Validate :data:`PAIR_PARAMS` in the node's parameters ``p``; StartupError with the reason."""
+    v = p["intra_process"]
+    if not isinstance(v, bool):
+        raise StartupError(f"parameter 'intra_process': expected true (the composed pair hands "
+                           f"each estimate to its detector in the process) or false (over DDS "
+                           f"only), got {v!r}")
+
+
+class LocalCopies:
+    """The estimates a composed pair's detector was handed in the process (the intra-process
+    handoff), expected back over DDS from its own process's publisher: the detector skips
+    those copies so that it handles each estimate once, and still handles what other
+    publishers on the topic send. rclpy 7.1 gives no publisher GID in the message info (only
+    the DDS timestamps and sequence numbers) and does not expose rcl's
+    ``ignore_local_publications``, so a copy is recognised by its bytes: the raw bytes a
+    subscription takes are exactly the bytes published. DDS delivers one writer's samples in
+    order, so a copy normally matches the oldest expected one; when it matches a later one,
+    the earlier ones never arrived (QoS drops, before matching) and are forgotten. At most
+    ``maxlen`` are kept. A message of another publisher that is byte for byte a copy still
+    expected (the same estimate, stamp and values, from a duplicate estimator) cannot be told
+    apart and is taken for the local copy. ROS-free."""
+
+    __slots__ = ("q", "skipped", "lost")
+
+    def __init__(self, maxlen: int):
+        from collections import deque
+
+        self.q = deque(maxlen=maxlen)
+        self.skipped = 0      # DDS copies recognised and skipped
+        self.lost = 0         # expected copies that never arrived
+
+    def add(self, buf) -> None:
+        self.q.append(buf)
+
+    def is_local(self, buf) -> bool:
+        """True (and forgotten) if ``buf`` is the DDS copy of an estimate handed over."""
+        q = self.q
+        if not q:
+            return False
+        if buf == q[0]:
+            q.popleft()
+            self.skipped += 1
+            return True
+        for i, x in enumerate(q):
+            if x == buf:
+                for _ in range(i + 1):
+                    q.popleft()
+                self.lost += i
+                self.skipped += 1
+                return True
+        return False
+
+
 #: while not None (``deferred_sched``): apply_sched records its calls here instead of acting
 _SCHED_DEFERRED = None
 

@@ -21,9 +21,10 @@ from __future__ import annotations
 import math
 import sys
 
-from ._common import (SCHED_PARAMS, StartupError, all_params, apply_sched, check_sched_params,
-                      decode_estimate, decode_estimate_cdr, declare, fnum, key_values,
-                      level_bytes, run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (PAIR_PARAMS, SCHED_PARAMS, LocalCopies, StartupError, all_params,
+                      apply_sched, check_pair_params, check_sched_params, decode_estimate,
+                      decode_estimate_cdr, declare, fnum, key_values, level_bytes, run_node,
+                      stamp_ns, status_prefix, warn_unapplied_sections)
 from .cdr import encode_array
 
 PROG = "detector"
@@ -45,6 +46,8 @@ NODE_PARAMS = {
     # real-time set-up and spinning of the process (_common.SCHED_PARAMS): sched_priority,
     # cpu_affinity, executor
     **SCHED_PARAMS,
+    # the composed pair's intra-process handoff (_common.PAIR_PARAMS; ignored standalone)
+    **PAIR_PARAMS,
 }
 _KNOWN_TOP = {"preset", "faults"}
 DEFAULT_PRESET = "detector_ekf_nl"
@@ -113,11 +116,13 @@ def _node_class():
                 if not isinstance(p[k], bool):
                     raise StartupError(f"parameter '{k}': expected true or false, got {p[k]!r}")
             check_sched_params(p)
+            check_pair_params(p)
             self.p = p
             self.prefix = status_prefix(self)
-            qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST)
+            self.qos = qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                                        history=HistoryPolicy.KEEP_LAST)
             self.pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
+            self.copies = None       # the pair's intra-process handoff (take_local)
             self._handle = self.on_raw_estimate if p["raw_cdr"] else self.on_estimate
             self._taking = False
             self.sub = self.create_subscription(DiagnosticArray, p["estimate_topic"],
@@ -163,6 +168,36 @@ def _node_class():
                     self._handle(info[0])
             finally:
                 self._taking = False
+
+        def take_local(self):
+            """The composed pair's intra-process handoff: returns the callable the estimator of
+            this process calls with each estimate's CDR bytes before it publishes them. The
+            DDS subscription is replaced by a raw one that skips the copies of those
+            (``LocalCopies``) and handles every other publisher's estimates as before."""
+            self.copies = LocalCopies(self.p["qos_depth"])
+            topic = self.sub.topic_name
+            self.destroy_subscription(self.sub)
+            self._handle = self._from_dds
+            self.sub = self.create_subscription(DiagnosticArray, topic,
+                                                self._on_msg if self.p["take_all"] else self._handle,
+                                                self.qos, raw=True)
+            return self.on_local
+
+        def on_local(self, buf):
+            """An estimate handed over in the process (bytes): expected back over DDS."""
+            self.copies.add(buf)
+            self._bytes(buf)
+
+        def _from_dds(self, buf):
+            if not self.copies.is_local(buf):
+                self._bytes(buf)
+
+        def _bytes(self, buf):
+            if self.p["raw_cdr"]:
+                self.on_raw_estimate(buf)
+            else:                    # the typed path: rclpy's deserialiser, as a typed subscription
+                from rclpy.serialization import deserialize_message
+                self.on_estimate(deserialize_message(buf, DiagnosticArray))
 
         def on_raw_estimate(self, buf):
             """raw_cdr: the estimate parsed from its CDR bytes (rclpy's deserialiser if they

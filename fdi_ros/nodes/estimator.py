@@ -36,9 +36,10 @@ import sys
 import time
 from collections import deque
 
-from ._common import (SCHED_PARAMS, StartupError, all_params, apply_sched, check_sched_params,
-                      declare, encode_estimate, encode_estimate_cdr, key_values, run_node,
-                      stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (PAIR_PARAMS, SCHED_PARAMS, StartupError, all_params, apply_sched,
+                      check_pair_params, check_sched_params, declare, encode_estimate,
+                      encode_estimate_cdr, key_values, run_node, stamp_ns, status_prefix,
+                      warn_unapplied_sections)
 
 PROG = "estimator"
 
@@ -71,6 +72,8 @@ NODE_PARAMS = {
     # real-time set-up and spinning of the process (_common.SCHED_PARAMS): sched_priority,
     # cpu_affinity, executor
     **SCHED_PARAMS,
+    # the composed pair's intra-process handoff (_common.PAIR_PARAMS; ignored standalone)
+    **PAIR_PARAMS,
 }
 DEFAULT_PRESET = "ekf_nl"
 
@@ -153,6 +156,12 @@ def _node_class():
             else:
                 self._conv = lambda m: m
             self._taking = False
+            # the composed pair's intra-process handoff (pair.py): called with each estimate's
+            # bytes before they are published; None: fdi/estimate over DDS only
+            self.local = None
+            self.local_state = "off (standalone)"
+            self.local_copies = None             # its LocalCopies (counters for the status)
+            self.n_handed = 0
             raw = parse is not None
             self.meas_sub = self.create_subscription(
                 JointState, p["measurement_topic"], lambda m: self._on_msg(self.on_measurement, m), qos, raw=raw)
@@ -192,6 +201,7 @@ def _node_class():
                     raise StartupError(f"parameter '{k}': expected a number > 0, got {v!r}")
                 p[k] = float(v)
             check_sched_params(p)
+            check_pair_params(p)
 
         def _init_state(self):
             self.pending = deque()       # (t_ns, stamp, y, steady arrival)
@@ -550,11 +560,18 @@ def _node_class():
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
             if self.p["raw_cdr"]:
-                self.pub.publish(encode_estimate_cdr(int(stamp.sec), int(stamp.nanosec), r,
-                                                     self.p["hardware_id"], epoch_ns=self.epoch_ns))
+                msg = encode_estimate_cdr(int(stamp.sec), int(stamp.nanosec), r,
+                                          self.p["hardware_id"], epoch_ns=self.epoch_ns)
             else:
-                self.pub.publish(encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
-                                                 epoch_ns=self.epoch_ns))
+                msg = encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
+                                      epoch_ns=self.epoch_ns)
+            if self.local is not None:
+                if not self.p["raw_cdr"]:        # the bytes, as the detector recognises its copy
+                    from rclpy.serialization import serialize_message
+                    msg = serialize_message(msg)
+                self.local(msg)                  # the pair's detector: /diagnostics first
+                self.n_handed += 1
+            self.pub.publish(msg)
             return True
 
         # ------------------------------------------------------------ diagnostics
@@ -592,7 +609,12 @@ def _node_class():
                       ("compute_ms_mean", comp * 1e3), ("compute_ms_max", self.compute_max * 1e3),
                       ("estimate_subscribers", str(self.pub.get_subscription_count())),
                       ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan),
-                      ("last_problem", self.last_problem), ("scheduling", self.sched)]
+                      ("last_problem", self.last_problem), ("scheduling", self.sched),
+                      ("intra_process", self.local_state)]
+            if self.local_copies is not None:   # estimates handed over; their DDS copies
+                pairs += [("intra_process_handed", str(self.n_handed)),
+                          ("intra_process_copies_skipped", str(self.local_copies.skipped)),
+                          ("intra_process_copies_lost", str(self.local_copies.lost))]
             st = DiagnosticStatus(level=level, name=f"{status_prefix(self)}: filter",
                                   hardware_id=self.p["hardware_id"], message=msg,
                                   values=key_values(pairs))

@@ -25,18 +25,18 @@ from __future__ import annotations
 
 import sys
 
-from ._common import (SCHED_PARAMS, StartupError, _one_line, apply_sched, deferred_sched,
-                      run_node)
+from ._common import (PAIR_PARAMS, SCHED_PARAMS, StartupError, _one_line, apply_sched,
+                      deferred_sched, run_node)
 
 PROG = "pair"
 
 
 def process_sched(nodes) -> dict:
-    """The process-wide ``sched_priority``/``cpu_affinity``/``executor`` of the nodes' (checked)
-    parameters: the value they agree on, or the one non-default value; StartupError if two
-    nodes set different non-default values."""
+    """The process-wide ``sched_priority``/``cpu_affinity``/``executor``/``intra_process`` of
+    the nodes' (checked) parameters: the value they agree on, or the one non-default value;
+    StartupError if two nodes set different non-default values."""
     out = {}
-    for k, default in SCHED_PARAMS.items():
+    for k, default in {**SCHED_PARAMS, **PAIR_PARAMS}.items():
         vals = [(n.get_name(), n.p[k]) for n in nodes]
         given = [(name, v) for name, v in vals if v != default]
         if len({repr(v) for _, v in given}) > 1:
@@ -46,6 +46,20 @@ def process_sched(nodes) -> dict:
                   f"value in both, or -p {k}:=<value> for both", prog=PROG)
         out[k] = given[0][1] if given else default
     return out
+
+
+def link(est, det) -> str:
+    """Connect the estimator's output to the detector in the process when the detector's
+    estimate topic is the estimator's (fully qualified, after remapping); returns the state
+    in words (the estimator reports it in its status as ``intra_process``)."""
+    a, b = est.pub.topic_name, det.sub.topic_name
+    if a != b:
+        est.local_state = f"off (the detector reads {b}, the estimator publishes {a}): over DDS"
+    else:
+        est.local = det.take_local()
+        est.local_copies = det.copies
+        est.local_state = f"on ({a} to {det.get_fully_qualified_name()} in the process, and over DDS)"
+    return est.local_state
 
 
 def build(argv):
@@ -68,13 +82,18 @@ def build(argv):
                                f"with -r estimator:__node:=<name> / -r detector:__node:=<name>",
                                prog=PROG)
         p = process_sched(nodes)
+        if p["intra_process"]:
+            handoff = link(*nodes)
+        else:
+            handoff = nodes[0].local_state = "off (intra_process false): over DDS"
         sched = apply_sched(p["sched_priority"], p["cpu_affinity"], nodes[0].get_logger())
         for n in nodes:                     # what the statuses report, and how run_node spins
             n.sched = sched
             n.executor_kind = p["executor"]
         nodes[0].get_logger().info(
             f"composed pair: {nodes[0].get_fully_qualified_name()} + "
-            f"{nodes[1].get_fully_qualified_name()} in one process, executor {p['executor']}, {sched}")
+            f"{nodes[1].get_fully_qualified_name()} in one process, executor {p['executor']}, {sched}; "
+            f"intra-process handoff {handoff}")
     except BaseException:
         for n in nodes:
             try:
