@@ -726,14 +726,20 @@ def _latency_stats(stamps, seen, meas, est, cmd=None) -> dict:
 #: ``shipped`` the nodes' defaults; ``fifo`` the defaults with every process of the measured
 #: path (replay, estimator, detector and the listener) under SCHED_FIFO 50
 #: (``sched_priority:=50``); ``pair`` the defaults with estimator and detector composed in
-#: one process (``nodes/pair.py``: one rclpy context, one lean executor), ``pair_fifo`` that
-#: under SCHED_FIFO 50. A third element ``"pair"`` marks the composed set-up.
+#: one process (``nodes/pair.py``: one rclpy context, one lean executor, the intra-process
+#: handoff of the estimates: its default), ``pair_fifo`` that under SCHED_FIFO 50;
+#: ``pair_dds`` / ``pair_dds_fifo`` the pair without the handoff (``intra_process:=false``:
+#: the detector takes the estimates over DDS, as before it). A third element ``"pair"`` marks
+#: the composed set-up. (With the handoff the detector publishes /diagnostics before the
+#: estimator publishes the estimate: its hop "estimate -> /diagnostics published" is negative.)
 LATENCY_VARIANTS = {
     "single": (0, ["-p", "executor:=single", "-p", "raw_cdr:=false"]),
     "shipped": (0, []),
     "fifo": (50, []),
     "pair": (0, [], "pair"),
     "pair_fifo": (50, [], "pair"),
+    "pair_dds": (0, ["-p", "intra_process:=false"], "pair"),
+    "pair_dds_fifo": (50, ["-p", "intra_process:=false"], "pair"),
 }
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
