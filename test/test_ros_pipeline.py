@@ -15,6 +15,7 @@ import re
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -358,6 +359,42 @@ def test_two_namespaces_at_once(ros_env, tmp_path):
     assert all(c == 0 for c in codes.values()), codes
 
 
+def assert_published_thresholds(lis, mark, bag, est, det):
+    """The ``threshold`` KeyValue of every detector status is where the alarm starts on the
+    estimate's own scale, as offline: b + C for ``load_baseline`` (the baseline frozen
+    during a load), C·σ for ``threshold``."""
+    from fdi_ros.bagio.actuator_bag import read_actuator_bag
+    from fdi_ros.evaluation.runner import run
+    from fdi_ros.nodes.detector import build_detector
+    from fdi_ros.nodes.estimator import build_config
+
+    data = read_actuator_bag(bag)
+    d, _ = build_detector(dict(det))
+    rr = run(data, build_config(dict(est)), d.rules)
+    stamps = data.t0_ns + np.round(data.t * 1e9).astype(np.int64)
+    want = {}
+    for r in d.rules:
+        if r.rule == "load_baseline":
+            b = rr.bound[r.fault]
+        else:
+            b = rr.threshold[r.fault] * rr.series(r.param)[1]
+        for k in range(len(rr.t)):
+            want[(int(stamps[k]), LABEL[r.fault])] = float(b[k])
+    got = {}
+    for _, st, s in lis.statuses("detector: ", since=mark):
+        if s.level != b"\x03":
+            got[(st, s.name[len("detector: "):])] = float(status_values(s)["threshold"])
+    assert sorted(got) == sorted(want)
+    bad = [(k, got[k], want[k]) for k in sorted(want) if got[k] != want[k]]
+    assert not bad, f"{len(bad)} published thresholds differ from offline, first {bad[:3]}"
+    rules = {r.fault: r.rule for r in d.rules}
+    if rules.get("actuator_current") == "load_baseline":
+        cur = [v for (st, lab), v in sorted(want.items()) if lab == LABEL["actuator_current"]]
+        C = next(r.C for r in d.rules if r.fault == "actuator_current")
+        # b + C, not C: the published level moves with the baseline
+        assert len(set(cur)) > 1 and any(abs(v - C) > 0.05 for v in cur), cur[:5]
+
+
 def test_shipped_presets_match_fdi_eval(ros_env, tmp_path):
     """The shipped tuning (ekf_nl.yaml + the calibrated detector_ekf_nl.yaml), as users run it."""
     try:
@@ -383,6 +420,7 @@ def test_shipped_presets_match_fdi_eval(ros_env, tmp_path):
             seq = p.collect(mark, bag_stamps(bag))
             ref = reference(bag, est, det)
             assert_same(seq, ref)
+            assert_published_thresholds(lis, mark, bag, est, det)
             print(f"shipped presets, {name}: alarms {alarm_intervals(sorted(seq.items()))}")
     finally:
         codes = p.close()
