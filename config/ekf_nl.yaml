@@ -11,6 +11,10 @@
 #    the position-sensor threshold C = 2.3 instead of 3.7 (README, "Tuning", measured).
 #  - P0: the plant starts at rest with known states (small), f_a prior sigma 0.1 A, f_s 1 mrad.
 #  - Q2 keeps the seed's pseudonoise rule (1 sigma/step = 0.2 x fault size); decay as the seed.
+#  - Load compensation (README, "Tuning"): the load the filter carries in f_a (as -f_a > 0)
+#    moves its current limit and anti-windup to where the plant's are (rate 0.3 per sample,
+#    dropping at once), and the limit is a softplus clip 0.5 A wide (a drive's limiter)
+#    instead of imax*tanh(i/imax).
 /**/estimator:
   ros__parameters:
     preset: ekf_nl
@@ -26,4 +30,7 @@
     substeps: 20
     q_discretization: euler
     input_noise_std: 1.0
+    load_compensation: 0.3
+    plant:
+      limit_width: 0.5
     backend: auto        # compiled step (numba) when installed; identical to numpy to 1e-9

@@ -132,6 +132,8 @@ def test_rejects_bad_samples_without_touching_the_filter():
     ("estimate", ["f_a", "f_x"], "estimate:"),
     ("substeps", 0, "substeps"),
     ("bogus", 1, "unknown estimator parameter"),
+    ("load_compensation", 1.5, "load_compensation: must be a rate in"),
+    ("load_compensation", 0.3, "load_compensation: needs model 'soft'"),   # BASE is linear
 ])
 def test_config_errors_name_the_parameter(key, value, needle):
     d = dict(BASE)
@@ -151,3 +153,37 @@ def test_shipped_presets_load(name):
     cfg = EKFConfig.from_dict(load_params(config_path(name), "estimator"))
     assert cfg.estimate == ("f_a", "f_s")
     assert cfg.nx == (3 if "ekf_l" in name else 6)
+
+
+def test_load_compensation_follows_the_load_and_its_removal():
+    """The shipped EKF-NL carries set 4's 75 N·m load (5 A of current) as f̂_a ≈ −5 A; its
+    load compensation ℓ rises towards −f̂_a during the load (by α per sample, never above
+    it), is 0 without a load and drops to 0 at once when the load goes (before the next
+    reference step into the limit). ``ell`` is reset with the filter."""
+    from fdi_ros.bagio.actuator_bag import read_actuator_bag
+    from fdi_ros.evaluation.runner import measurement_arrays
+    from fdi_ros.paramfile import bag_path
+
+    d = load_params(config_path("ekf_nl"), "estimator")
+    cfg = EKFConfig.from_dict(dict(d, backend="numpy"))
+    assert cfg.load_compensation > 0
+    data = read_actuator_bag(bag_path("set4_nofault"))
+    t, Y, U = measurement_arrays(data, 0.978)
+    ekf = ParameterEKF(cfg)
+    ell, fa = [], []
+    for k in range(len(t)):
+        r = ekf.step(float(t[k]), Y[k], U[k])
+        ell.append(ekf.ell)
+        fa.append(r.value("f_a"))
+    ell, fa = np.array(ell), np.array(fa)
+    load = np.asarray(data.truth["Q_l"]) > 0
+    assert load.any() and (~load).any()
+    assert np.all(ell >= 0) and np.all(ell <= np.maximum(-fa, 0) + 1e-12)
+    on = np.flatnonzero(load)
+    steady = on[20:]                                  # 0.2 s into the load
+    assert np.all(np.abs(ell[steady] - 5.0) < 1.0), ell[steady].round(2)
+    off = np.flatnonzero(~load & (np.arange(len(t)) > on[-1]))
+    assert ell[off[5:]].max() < 0.5, ell[off].round(2)   # gone within 5 samples
+    assert ell[:on[0]].max() < 1.0                    # no load: noise only
+    ekf.reset()
+    assert ekf.ell == 0.0

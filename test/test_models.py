@@ -132,3 +132,51 @@ def test_complex_model_converges_with_substeps():
     b = simulate(s, substeps=800)
     err = np.abs(a.x_true[:, 4] - b.x_true[:, 4]).max()
     assert err < 2e-4 * 0.15 / 0.15  # position error well below the 2 mrad sensor noise
+
+
+@pytest.mark.parametrize("ell", [0.0, 3.0, 9.0])
+def test_soft_clip_limit_and_load_compensation_jacobians(ell):
+    """The softplus current limit (limit_width > 0) with the estimator's load compensation ℓ
+    (p's known fourth entry, held): analytic ∂f/∂x and ∂f/∂p[:3] against central differences,
+    across the limit (|i_ref + ℓ| from 0 to beyond imax)."""
+    m = SoftActuator(ActuatorParams(limit_width=0.5))
+    rng = np.random.default_rng(3)
+    eps = 1e-7
+    for _ in range(20):
+        x = rng.normal(size=6) * np.array([40, 1.0, 40, 0.5, 0.01, 0.01])
+        u = rng.normal(size=1) * 30
+        p = np.concatenate([rng.normal(size=3) * np.array([3, 0.01, 50]), [ell]])
+        A, Bp, _ = m.jacobians(x, u, p)
+        for j in range(6):
+            dx = np.zeros(6)
+            dx[j] = eps
+            col = (m.f(x + dx, u, p) - m.f(x - dx, u, p)) / (2 * eps)
+            atol = 1e-8 + 1e-16 * np.abs(m.f(x, u, p)) / eps
+            assert np.all(np.abs(A[:, j] - col) <= 1e-5 * np.abs(col) + 10 * atol), (j, A[:, j], col)
+        ep = 1e-5      # deep in the limit ∂f/∂f_a is ~1e-3 of |f|/A: a wider step for p
+        for j in range(3):
+            dp = np.zeros(4)
+            dp[j] = ep
+            col = (m.f(x, u, p + dp) - m.f(x, u, p - dp)) / (2 * ep)
+            atol = 1e-8 + 2.2e-16 * np.abs(m.f(x, u, p)) / ep
+            assert np.all(np.abs(Bp[:, j] - col) <= 1e-5 * np.abs(col) + 10 * atol), (j, Bp[:, j], col)
+
+
+def test_load_compensation_moves_the_limit_to_the_plants():
+    """With ℓ = the load current the filter carries as f_a = −ℓ, the drive current
+    lim(PI + f_a + ℓ) − ℓ is the plant's lim(PI) − ℓ: in the limit the torque no longer
+    depends on f_a as it did without ℓ (lim(PI − ℓ) there)."""
+    from fdi_ros.models.actuator import current_limit
+
+    q = ActuatorParams(limit_width=0.5)
+    m = SoftActuator(q)
+    x = np.array([300.0, 1.5, 0.0, 0.0, 0.0, 0.0])      # demand Kr·(300 + 50) = 35 A: saturated
+    u = np.array([300.0])
+    ell = 5.0
+    with_ell = m.f(x, u, np.array([-ell, 0.0, 0.0, ell]))
+    without = m.f(x, u, np.array([-ell, 0.0, 0.0]))
+    i_pi = q.Kr * (x[0] - x[2] + x[1] / q.taui)
+    expect = (q.Kq * (current_limit(q, i_pi)[0] - ell) - q.Qcm * 0.0) / q.Jm
+    assert with_ell[2] == pytest.approx(expect, rel=1e-9)
+    # without ℓ the filter's drive would deliver the limit itself: 5 A more than the plant
+    assert (without[2] - with_ell[2]) * q.Jm / q.Kq == pytest.approx(ell, rel=1e-3)

@@ -106,6 +106,9 @@ class EKFConfig:
     theta_max: np.ndarray | None = None
     #: "numpy" (plain path), "numba" (compiled fast path, fdi_ros.estimation.fast) or "auto"
     backend: str = "numpy"
+    #: load compensation rate α in [0, 1] (0 = off; soft model with f_a estimated): the load the
+    #: filter carries in f_a moves its current limit and anti-windup (ParameterEKF)
+    load_compensation: float = 0.0
 
     @property
     def nx(self) -> int:
@@ -122,7 +125,7 @@ class EKFConfig:
         known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
                  "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
                  "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max",
-                 "backend", "max_gap"}
+                 "backend", "max_gap", "load_compensation"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown estimator parameter(s) {unknown}")
@@ -200,7 +203,15 @@ class EKFConfig:
             if model_kind not in ("linear", "soft", "rotor"):
                 raise ConfigError(f"backend: no compiled path for model {model_kind!r} "
                                   "(only 'linear', 'soft' and 'rotor'); use 'numpy' or 'auto'")
+        lc = d.get("load_compensation", 0.0)
+        if isinstance(lc, bool) or not isinstance(lc, (int, float)) or not (0.0 <= lc <= 1.0):
+            raise ConfigError(f"load_compensation: must be a rate in [0, 1] (0 = off), got {lc!r}")
+        if lc > 0 and (model_kind != "soft" or "f_a" not in est):
+            raise ConfigError(f"load_compensation: needs model 'soft' with 'f_a' in estimate "
+                              f"(it moves the soft model's current limit by the load carried in "
+                              f"f_a); model {model_kind!r}, estimate {list(est)}")
         return cls(
+            load_compensation=float(lc),
             theta_min=bounds["theta_min"],
             theta_max=bounds["theta_max"],
             preset=str(d.get("preset", model_kind)),

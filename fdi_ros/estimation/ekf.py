@@ -15,6 +15,12 @@ e.g. the unknown load). Per measurement interval the filter
    ``K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹`` (eq. 9), ``z⁺ = z⁻ + K r`` (eq. 10) and the Joseph-form
    ``P⁺ = (I − KH) P⁻ (I − KH)ᵀ + K R Kᵀ`` (eq. 11).
 
+With ``load_compensation`` α > 0 (soft actuator model) the filter also keeps ℓ, the load
+it carries in f_a as a current: after each update ``v = max(0, −f̂_a)``, ℓ drops to v at once
+and rises towards it by α per sample. ℓ enters the model as a known input (the fourth entry
+of p), so the embedded current limit and anti-windup act on the drive's whole demand
+(``SoftActuator``), as the plant's do under a load.
+
 It reports the innovation, its covariance S and the normalised innovation squared
 ``NIS = rᵀ S⁻¹ r`` at every step. The class is ROS-free; the estimator node wraps it.
 """
@@ -118,6 +124,9 @@ class ParameterEKF:
         self.T = T
         # Fθ (continuous) from the per-sample decay fraction: e^{Fθ T} = 1 − d
         self.Ftheta = np.log1p(-np.asarray(config.theta_decay, float)) / T
+        # load compensation (EKFConfig.load_compensation): rate α and the slot of f_a in z
+        self.ell_alpha = float(config.load_compensation)
+        self._ell_j = (self.nx + list(config.estimate).index("f_a")) if self.ell_alpha > 0 else -1
         # config.backend: a compiled path or None (plain); the rotor has its own kernels
         kernel = getattr(self.model, "ekf_kernel", None)
         self._rotor = kernel(self) if kernel is not None else None
@@ -134,6 +143,7 @@ class ParameterEKF:
         self.u = None
         self.steps = 0
         self._nis_hist = []
+        self.ell = 0.0
 
     @property
     def initialized(self) -> bool:
@@ -141,9 +151,22 @@ class ParameterEKF:
 
     # ---------------------------------------------------------------- model glue
     def _p_full(self, theta: np.ndarray) -> np.ndarray:
-        p = np.zeros(self.model.np_)
+        if self._ell_j < 0:
+            p = np.zeros(self.model.np_)
+        else:                                # ℓ, the model's optional known fourth entry
+            p = np.zeros(self.model.np_ + 1)
+            p[-1] = self.ell
         p[self.theta_idx] = theta
         return p
+
+    def _update_load_compensation(self) -> None:
+        """ℓ after an update: ``v = max(0, −f̂_a)``; ℓ = v when v ≤ ℓ (a load's removal is
+        followed at once), else ℓ + α·(v − ℓ)."""
+        v = -float(self.z[self._ell_j])
+        if not v > 0.0:
+            v = 0.0
+        ell = self.ell
+        self.ell = v if v <= ell else ell + self.ell_alpha * (v - ell)
 
     def _aug_f(self, z, u):
         x, th = z[: self.nx], z[self.nx:]
@@ -385,6 +408,8 @@ class ParameterEKF:
                 raise RejectedSample(f"time stamp {t:.6f} s is not after the previous one ({self.t:.6f} s)")
             self.predict(self.u, dt)
         r, S, nis = self.update(y)
+        if self._ell_j >= 0:
+            self._update_load_compensation()
         self.t = float(t)
         self.u = u
         self.steps += 1

@@ -1031,6 +1031,25 @@ def _unpack(C, n, nx, nu, ny):
 
 
 @njit(cache=True, nogil=True)
+def _load_compensation(q, z, thidx, nx):
+    """``ParameterEKF._update_load_compensation`` on the packed constants: with α = q[ELLA] > 0,
+    ``v = max(0, −f̂_a)``; ℓ = q[ELL] drops to v at once and rises towards it by α per
+    sample."""
+    a = q[aj.ELLA]
+    if not a > 0.0:
+        return
+    fa = 0.0
+    for j in range(thidx.shape[0]):
+        if thidx[j] == 0:
+            fa = z[nx + j]
+    v = -fa
+    if not v > 0.0:
+        v = 0.0
+    ell = q[aj.ELL]
+    q[aj.ELL] = v if v <= ell else ell + a * (v - ell)
+
+
+@njit(cache=True, nogil=True)
 def step_packed(z, P, u, un, y, dt, predict, nsteps, thidx, C, W, out):
     """``_step_ws`` with the constants and the scalar settings packed in C (``FastPath._pack``;
     header ``_HDR``) and the outputs packed in ``out = [z⁺ (n), σ (n), r (ny), S (ny²), NIS,
@@ -1065,6 +1084,8 @@ def step_packed(z, P, u, un, y, dt, predict, nsteps, thidx, C, W, out):
                         Qc, s2, van_loan, Phi_c, Qd_c, H, R, W, zo, so, ro, So)
     out[k] = nis
     out[k + 1] = 1.0 if fin else 0.0
+    if fin and kind == 1:
+        _load_compensation(q, z, thidx, nx)
     return nis if fin else math.nan
 
 
@@ -1081,6 +1102,7 @@ def run_stream(kind, t, Y, U, z, P, Ts, substeps, rk4, van_loan, nx, s2, thidx, 
     ny = Y.shape[1]
     q, A, Bp, Bu, Ft, Qc, H, R, Phi_c, Qd_c = _unpack(C, n, nx, U.shape[1], ny)
     S = np.empty((ny, ny))
+    q[aj.ELL] = 0.0
     for k in range(K):
         predict = k > 0
         dt = 1.0
@@ -1098,6 +1120,8 @@ def run_stream(kind, t, Y, U, z, P, Ts, substeps, rk4, van_loan, nx, s2, thidx, 
         NIS[k] = nis
         if not fin:
             return k
+        if kind == 1:
+            _load_compensation(q, z, thidx, nx)
     return K
 
 
@@ -1136,6 +1160,7 @@ class FastPath:
             self.q = np.zeros(1)
         else:
             self.q = aj.soft_param_array(m.params)
+            self.q[aj.ELLA] = float(c.load_compensation)
             self.A = self.Bp = self._dummy
         Cx, Cp = m.h_jacobians(x0, p0)
         self.H = np.ascontiguousarray(np.hstack([Cx, Cp[:, ekf.theta_idx]]), float)
@@ -1159,6 +1184,7 @@ class FastPath:
         parts = [hdr, q, A, Bp, self.Bu, self.Ft, self.Qc, self.H, self.R, np.zeros((n, n)),
                  np.zeros((n, n))]
         self.C = np.ascontiguousarray(np.concatenate([np.ravel(np.asarray(x, float)) for x in parts]))
+        self._ell = _HDR + aj.ELL              # ℓ in C: synchronised with ekf.ell around each call
         self._phi_off = self.C.size - 2 * n * n
         self._phi_key = None
         self.W = np.zeros(64 * (n + nu) ** 2 + 64)
@@ -1191,6 +1217,7 @@ class FastPath:
         n, nu, ny = self._n, self._nu, self._ny
         step_packed(np.zeros(n), np.eye(n), np.zeros(nu), np.zeros(nu), np.zeros(ny),
                     float(self.ekf.T), True, 1, self.thidx, self.C, self.W, self.out)
+        self.C[self._ell] = 0.0
 
     def _set_linear_disc(self, dt: float) -> None:
         key = round(float(dt), 12)
@@ -1248,6 +1275,7 @@ class FastPath:
         dt = float(dt)
         ns = self._nsteps(dt)
         if self.kind == "soft":
+            self.q[aj.ELL] = ekf.ell
             ekf.z, ekf.P = predict_soft(ekf.z, ekf.P, u, dt, ns, self.rk4, self.q, self.Ft,
                                         self.thidx, self.nx, self.Qc, self.Bu, self.s2,
                                         self.van_loan)
@@ -1282,8 +1310,11 @@ class FastPath:
             else:
                 self._last_dt = dt
                 self._last_ns = ns
-        nis = step_packed(ekf.z, ekf.P, ekf.u, u, y, dt, True, ns, self.thidx, self.C, self.W,
+        C = self.C
+        C[self._ell] = ekf.ell
+        nis = step_packed(ekf.z, ekf.P, ekf.u, u, y, dt, True, ns, self.thidx, C, self.W,
                           self.out)
+        ekf.ell = C[self._ell]
         if nis != nis or self._guard_on:          # not finite, input refused, or a guard
             return self._step_tail(t, y, u, False)
         o = self.out.copy()
@@ -1359,8 +1390,10 @@ class FastPath:
                     self._set_linear_disc(dt)
             ns = self._last_ns
             up = ekf.u
+        self.C[self._ell] = ekf.ell
         nis = step_packed(ekf.z, ekf.P, up, u, y, dt, tp is not None, ns, self.thidx, self.C,
                           self.W, self.out)
+        ekf.ell = float(self.C[self._ell])
         tf = float(t)
         if nis != nis or self._guard_on:          # not finite, input refused, or a guard
             return self._step_tail(tf, y, u, tp is None)
@@ -1459,7 +1492,9 @@ class FastPath:
                           self.thidx, self.C, self.W, PhiS, QdS, didx, Z, SIG, NIS, INN)
         if done < K:
             ekf.z, ekf.P = z0, P0
+            self.C[self._ell] = ekf.ell
             return None
+        ekf.ell = float(self.C[self._ell])
         ekf.t = float(t[-1])
         ekf.u = U[-1].copy()
         ekf.steps += K

@@ -54,6 +54,7 @@ class ActuatorParams:
     antiwindup: float = 1.0  # soft model: 1 = smooth anti-windup of i2, 0 = none
     aw_di: float = 0.5       # soft anti-windup: width of the current gate around imax [A]
     aw_de: float = 1.0       # soft anti-windup: width of the speed-error gate [rad/s]
+    limit_width: float = 0.0  # soft current limit: 0 = imax·tanh(i/imax); > 0 = softplus clip of this width [A]
 
     def with_(self, **kw) -> "ActuatorParams":
         return replace(self, **kw)
@@ -74,6 +75,9 @@ class ActuatorParams:
         for k in ("aw_di", "aw_de"):
             if k in d and d[k] <= 0:
                 raise ValueError(f"actuator parameter {k!r} is a gate width and must be > 0, got {d[k]!r}")
+        if "limit_width" in d and d["limit_width"] < 0:
+            raise ValueError(f"actuator parameter 'limit_width' is the soft current limit's width "
+                             f"(0 = tanh) and must be >= 0, got {d['limit_width']!r}")
         if "antiwindup" in d and not 0.0 <= d["antiwindup"] <= 1.0:
             raise ValueError(f"actuator parameter 'antiwindup' must lie in [0, 1] (1 = on), got {d['antiwindup']!r}")
         return cls(**{k: float(v) for k, v in d.items()})
@@ -143,6 +147,25 @@ def _logistic(v):
     return 0.5 * (1.0 + np.tanh(0.5 * v))
 
 
+def _softplus(x, w):
+    return w * np.logaddexp(0.0, x / w)
+
+
+def current_limit(q: ActuatorParams, i):
+    """The soft model's current limit ``i_m(i)`` and its slope ``di_m/di``: ``imax·tanh(i/imax)``
+    (``limit_width = 0``, ACTUATOR.md's soft model) or the softplus clip
+    ``i − w·ln(1 + e^{(i − imax)/w}) + w·ln(1 + e^{(−i − imax)/w})`` of width ``w =
+    limit_width``, which follows a hard limit to within ≈ 0.7·w at ±imax (a drive's current
+    limiter) and is still differentiable."""
+    i = np.asarray(i, float)
+    w = q.limit_width
+    if w <= 0.0:
+        t = np.tanh(i / q.imax)
+        return q.imax * t, 1.0 - t * t
+    im = i - _softplus(i - q.imax, w) + _softplus(-i - q.imax, w)
+    return im, 1.0 - _logistic((i - q.imax) / w) - _logistic((-i - q.imax) / w)
+
+
 def _aw_gate(q: ActuatorParams, i_ref, e):
     """The soft model's anti-windup gate ``g`` and its partials ``∂g/∂i_ref``, ``∂g/∂e``.
 
@@ -172,6 +195,12 @@ class SoftActuator(_ActuatorBase):
     ``Jm·dn_m = Kq·i_m − bm·n_m − Qcm·tanh(n_m/v) − Qg/N``;
     ``Jl·dn_l = Qg − Q_l − Qcl·tanh(N·n_l/v)``; ``ds0 = n_m/N``; ``ds_l = n_l``.
     The load friction's slope at standstill, Qcl·N/v = 200 N·m·s/rad, makes the model stiff.
+
+    The limit's shape is ``current_limit`` (``limit_width``). An optional fourth entry of p,
+    ℓ ≥ 0 (the *load compensation* of an estimator that carries the load in f_a, set by
+    :class:`~fdi_ros.estimation.ekf.ParameterEKF`, a known input: not differentiated), moves
+    the limit to where the plant's is: ``i_m = lim(i_ref + ℓ) − ℓ`` and the anti-windup gate
+    on ``i_ref + ℓ``. Outside the limit it changes nothing; the simulator never sets it.
     """
 
     state_names = ("n_f", "i2", "n_m", "n_l", "s0", "s_l")
@@ -183,8 +212,9 @@ class SoftActuator(_ActuatorBase):
         p = np.asarray(p, float)
         n_f, i2, n_m, n_l, s0, s_l = (x[..., i] for i in range(6))
         e = n_f - n_m
-        i_ref = q.Kr * (e + i2 / q.taui) + p[..., 0]
-        i_m = q.imax * np.tanh(i_ref / q.imax)
+        ell = p[..., 3] if p.shape[-1] > 3 else 0.0
+        i_ref = q.Kr * (e + i2 / q.taui) + p[..., 0] + ell
+        i_m = current_limit(q, i_ref)[0] - ell
         g = _aw_gate(q, i_ref, e)[0]
         Qg = q.kg * (s0 - s_l) + q.dg * (n_m / q.N - n_l)
         dn_m = (q.Kq * i_m - q.bm * n_m - q.Qcm * np.tanh(n_m / q.vsmooth) - Qg / q.N) / q.Jm
@@ -196,8 +226,9 @@ class SoftActuator(_ActuatorBase):
         q = self.params
         n_f, i2, n_m, n_l, s0, s_l = (float(v) for v in x)
         e = n_f - n_m
-        i_ref = q.Kr * (e + i2 / q.taui) + float(p[0])
-        sech2_i = 1.0 - np.tanh(i_ref / q.imax) ** 2          # d i_m / d i_ref
+        ell = float(p[3]) if len(p) > 3 else 0.0
+        i_ref = q.Kr * (e + i2 / q.taui) + float(p[0]) + ell
+        sech2_i = float(current_limit(q, i_ref)[1])            # d i_m / d i_ref
         sech2_m = 1.0 - np.tanh(n_m / q.vsmooth) ** 2
         sech2_l = 1.0 - np.tanh(q.N * n_l / q.vsmooth) ** 2
         a = q.Kq * sech2_i * q.Kr / q.Jm                        # d(dn_m)/d e

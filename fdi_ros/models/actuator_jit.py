@@ -37,7 +37,7 @@ def available() -> bool:
 
 #: order of the physical parameters in the array the compiled functions take
 SOFT_PARAMS = ("Kr", "taui", "imax", "kg", "dg", "N", "Kq", "bm", "Qcm", "vsmooth", "Jm",
-               "Qcl", "Jl", "tauf", "antiwindup", "aw_di", "aw_de")
+               "Qcl", "Jl", "tauf", "antiwindup", "aw_di", "aw_de", "limit_width")
 
 
 #: parameters whose reciprocals the right-hand side multiplies by (:func:`soft_rhs`,
@@ -50,7 +50,12 @@ _AWC = len(SOFT_PARAMS)
 _RCP = _AWC + 1
 #: length of the packed parameter array: :data:`SOFT_PARAMS`, ``exp(imax/aw_di)``, the
 #: reciprocals
-NQ = _RCP + len(RECIPROCALS)
+NQ = _RCP + len(RECIPROCALS) + 2
+#: slots of the estimator's load compensation (``EKFConfig.load_compensation``): its rate α
+#: (set by ``fast.FastPath``; 0 = off) and its state ℓ, the fourth entry of p of
+#: ``SoftActuator`` (updated by the kernels after each measurement update)
+ELLA = NQ - 2
+ELL = NQ - 1
 
 
 def soft_param_array(params) -> np.ndarray:
@@ -63,6 +68,7 @@ def soft_param_array(params) -> np.ndarray:
     q.append(math.exp(r) if r < 700.0 else math.inf)
     with np.errstate(divide="ignore"):
         q.extend(float(np.divide(1.0, float(getattr(params, k)))) for k in RECIPROCALS)
+    q.extend([0.0, 0.0])                  # ELLA, ELL: off (FastPath sets α)
     assert len(q) == NQ
     return np.array(q, float)
 
@@ -118,6 +124,31 @@ def aw_gate_g(q, i_ref, e):
 
 
 @njit(cache=True, nogil=True)
+def current_limit(q, i):
+    """``actuator.current_limit``'s ``i_m`` on a scalar: ``imax·tanh(i/imax)``
+    (``limit_width`` 0) or the softplus clip of width ``limit_width``."""
+    imax = q[2]
+    w = q[17]
+    if w <= 0.0:
+        return imax * math.tanh(i / imax)
+    a = (i - imax) / w
+    b = (-i - imax) / w
+    return (i - w * (max(a, 0.0) + math.log1p(math.exp(-abs(a))))
+            + w * (max(b, 0.0) + math.log1p(math.exp(-abs(b)))))
+
+
+@njit(cache=True, nogil=True)
+def current_limit_slope(q, i):
+    """``di_m/di`` of :func:`current_limit`."""
+    imax = q[2]
+    w = q[17]
+    if w <= 0.0:
+        t = math.tanh(i / imax)
+        return 1.0 - t * t
+    return 1.0 - _logistic((i - imax) / w) - _logistic((-i - imax) / w)
+
+
+@njit(cache=True, nogil=True)
 def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     """Soft model ``f`` on scalars with ``f_a = p0``, ``Q_l = p2``: the six derivatives.
     Every division by a parameter is a product with its reciprocal (:data:`RECIPROCALS`,
@@ -129,8 +160,12 @@ def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     rtaui, rimax, rvs, rN, rJm, rJl, rtauf = q[r], q[r + 1], q[r + 2], q[r + 3], q[r + 4], \
         q[r + 5], q[r + 6]
     e = n_f - n_m
-    i_ref = Kr * (e + i2 * rtaui) + p0
-    i_m = imax * math.tanh(i_ref * rimax)
+    ell = q[ELL]
+    i_ref = Kr * (e + i2 * rtaui) + p0 + ell
+    if q[17] > 0.0:
+        i_m = current_limit(q, i_ref) - ell
+    else:
+        i_m = imax * math.tanh(i_ref * rimax) - ell
     g = aw_gate_g(q, i_ref, e)
     n_mN = n_m * rN
     Qg = kg * (s0 - s_l) + dg * (n_mN - n_l)
@@ -163,9 +198,8 @@ def soft_jacobians(x, p0, q, A, Bp):
     n_m = x[2]
     n_l = x[3]
     e = n_f - n_m
-    i_ref = Kr * (e + i2 / taui) + p0
-    t = math.tanh(i_ref / imax)
-    sech2_i = 1.0 - t * t
+    i_ref = Kr * (e + i2 / taui) + p0 + q[ELL]
+    sech2_i = current_limit_slope(q, i_ref)
     t = math.tanh(n_m / vs)
     sech2_m = 1.0 - t * t
     t = math.tanh(N * n_l / vs)
