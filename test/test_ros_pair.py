@@ -276,3 +276,61 @@ def test_local_copies_matching():
     for b in (b"1", b"2", b"3", b"4"):                # at most maxlen kept
         c.add(b)
     assert list(c.q) == [b"2", b"3", b"4"]
+
+
+@pytest.mark.parametrize("extra", [[], ["-p", "estimator:publish_states:=false"]])
+def test_pair_handoff_in_process_equals_dds_path(ros_env, tmp_path, extra):
+    """The pair built in-process, both publishers recorded, set4 fed to the estimator's
+    callbacks: the detector's /diagnostics from the handoff (the estimate's result, before
+    the estimate is published) equal byte for byte those it publishes when the same estimate
+    bytes come over DDS from another publisher; their DDS copies are skipped."""
+    import rclpy
+
+    from _inprocess import RecordingPub
+    from fdi_ros.bagio.actuator_bag import read_actuator_bag
+    from fdi_ros.nodes import pair as pair_mod
+    from fdi_ros.nodes.adapters import RawJointState, _Header, _Stamp
+
+    f = write_params_file(tmp_path / "p.yaml", {"estimator": estimator_params(), "detector": DETECTOR})
+    argv = ["--ros-args", "--params-file", str(f), *extra]
+    rclpy.init(args=["pair"] + argv)
+    nodes = []
+    try:
+        nodes = est, det = pair_mod.build(argv)
+        assert est.local is det and est.local_copies is det.copies
+        order = []
+
+        class Pub(RecordingPub):
+            def __init__(self, tag):
+                super().__init__()
+                self.tag = tag
+
+            def publish(self, m):
+                order.append(self.tag)
+                super().publish(m)
+        est.pub, det.pub = Pub("estimate"), Pub("diagnostics")
+        d = read_actuator_bag(_bag("set4"))
+
+        def js(t_ns, names, pos, vel):
+            return RawJointState(_Header(_Stamp(t_ns // 10**9, t_ns % 10**9), "actuator"), names, pos, vel, ())
+        for k in range(len(d.t)):
+            t_ns = 1_000_000_000 + k * 10_000_000
+            est.on_measurement(js(t_ns, ["motor", "servo"], (math.nan, float(d.s_m[k])), (float(d.n_m[k]), math.nan)))
+            est.on_command(js(t_ns, ["motor"], (), (float(d.n_ref[k]),)))
+        estimates, diags = list(est.pub.got), list(det.pub.got)
+        assert len(estimates) == len(diags) == 300
+        assert order == ["diagnostics", "estimate"] * 300        # /diagnostics first
+        for b in estimates:                                       # their DDS copies
+            det._from_dds(b)
+        assert len(det.pub.got) == 300 and det.copies.skipped == 300 and not det.copies.q
+        det.det.reset()                                           # the same estimates from
+        det.last_stamp = det.epoch_ns = None                      # another publisher
+        for b in estimates:
+            det._from_dds(b)
+        assert det.copies.skipped == 300 and det.pub.got[300:] == diags
+        first_state = (est.ekf.names[0] + ".sigma").encode()
+        assert (first_state in estimates[0]) == (not extra) and b"f_a.sigma" in estimates[0]
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()

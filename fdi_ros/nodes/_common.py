@@ -584,6 +584,18 @@ def decode_estimate_cdr(buf):
     return None
 
 
+def decoded_estimate(sec: int, nanosec: int, result, epoch_ns: int = 0):
+    """What :func:`decode_estimate_cdr` returns for the bytes of
+    :func:`encode_estimate_cdr` ``(sec, nanosec, result, …, epoch_ns)``, straight from the
+    result (the composed pair's intra-process handoff: no encoding and parsing before the
+    detector decides). The values are the floats the text round-trips to (``repr``), so the
+    decisions are bit for bit those on the message (tested)."""
+    est = dict(zip(result.names, zip(np.asarray(result.z, float).tolist(),
+                                     np.asarray(result.sigma, float).tolist())))
+    return (int(sec) * 1_000_000_000 + int(nanosec), est, float(result.nis), bool(result.reset),
+            float(result.t), int(epoch_ns))
+
+
 def decode_estimate_values(st: int, vals: dict):
     """The decoded estimate of a stamp [ns] and the status's ``{key: value}``."""
     est = {}

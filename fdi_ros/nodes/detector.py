@@ -23,8 +23,9 @@ import sys
 
 from ._common import (PAIR_PARAMS, SCHED_PARAMS, LocalCopies, StartupError, all_params,
                       apply_sched, check_pair_params, check_sched_params, decode_estimate,
-                      decode_estimate_cdr, declare, fnum, key_values, level_bytes, run_node,
-                      stamp_ns, status_prefix, warn_unapplied_sections)
+                      decode_estimate_cdr, declare, decoded_estimate, fnum, key_values,
+                      level_bytes, ns_stamp, run_node, stamp_ns, status_prefix,
+                      warn_unapplied_sections)
 from .cdr import encode_array
 
 PROG = "detector"
@@ -170,10 +171,11 @@ def _node_class():
                 self._taking = False
 
         def take_local(self):
-            """The composed pair's intra-process handoff: returns the callable the estimator of
-            this process calls with each estimate's CDR bytes before it publishes them. The
-            DDS subscription is replaced by a raw one that skips the copies of those
-            (``LocalCopies``) and handles every other publisher's estimates as before."""
+            """The composed pair's intra-process handoff: the estimator of this process calls
+            ``on_local_result`` with each estimate's result before it encodes and publishes it,
+            then ``copies.add`` with the bytes it publishes. The DDS subscription is replaced
+            by a raw one that skips the copies of those (``LocalCopies``) and handles every
+            other publisher's estimates as before."""
             self.copies = LocalCopies(self.p["qos_depth"])
             topic = self.sub.topic_name
             self.destroy_subscription(self.sub)
@@ -181,12 +183,13 @@ def _node_class():
             self.sub = self.create_subscription(DiagnosticArray, topic,
                                                 self._on_msg if self.p["take_all"] else self._handle,
                                                 self.qos, raw=True)
-            return self.on_local
+            return self
 
-        def on_local(self, buf):
-            """An estimate handed over in the process (bytes): expected back over DDS."""
-            self.copies.add(buf)
-            self._bytes(buf)
+        def on_local_result(self, sec, nanosec, result, epoch_ns):
+            """An estimate handed over in the process: decided on as its message would be
+            (``decoded_estimate``), /diagnostics published."""
+            dec = decoded_estimate(sec, nanosec, result, epoch_ns)
+            self._publish(dec[0], self._decide(dec))
 
         def _from_dds(self, buf):
             if not self.copies.is_local(buf):
@@ -213,6 +216,17 @@ def _node_class():
             t_ns = dec[0]
             sec, nsec = divmod(t_ns, 1_000_000_000)
             self.pub.publish(encode_array(sec, nsec, [self._status_tuple(s) for s in out]))
+
+        def _publish(self, t_ns, out):
+            """The statuses of one decision, as on_raw_estimate (raw_cdr) or on_estimate would."""
+            if self.p["raw_cdr"]:
+                sec, nsec = divmod(t_ns, 1_000_000_000)
+                self.pub.publish(encode_array(sec, nsec, [self._status_tuple(s) for s in out]))
+            else:
+                arr = DiagnosticArray()
+                arr.header.stamp = ns_stamp(t_ns)
+                arr.status = [self._status(s) for s in out]
+                self.pub.publish(arr)
 
         def on_estimate(self, msg):
             dec = decode_estimate(msg)

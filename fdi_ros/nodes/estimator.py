@@ -156,8 +156,8 @@ def _node_class():
             else:
                 self._conv = lambda m: m
             self._taking = False
-            # the composed pair's intra-process handoff (pair.py): called with each estimate's
-            # bytes before they are published; None: fdi/estimate over DDS only
+            # the composed pair's intra-process handoff (pair.py): the detector of this process,
+            # handed each estimate before it is encoded and published; None: over DDS only
             self.local = None
             self.local_state = "off (standalone)"
             self.local_copies = None             # its LocalCopies (counters for the status)
@@ -559,18 +559,21 @@ def _node_class():
             if not self.p["publish_states"]:     # θ only (the detector's input)
                 nx = self.ekf.nx
                 r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
+            local = self.local
+            if local is not None:                # the pair's detector: /diagnostics first
+                local.on_local_result(int(stamp.sec), int(stamp.nanosec), r, self.epoch_ns)
+                self.n_handed += 1
             if self.p["raw_cdr"]:
                 msg = encode_estimate_cdr(int(stamp.sec), int(stamp.nanosec), r,
                                           self.p["hardware_id"], epoch_ns=self.epoch_ns)
             else:
                 msg = encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"],
                                       epoch_ns=self.epoch_ns)
-            if self.local is not None:
+            if local is not None:
                 if not self.p["raw_cdr"]:        # the bytes, as the detector recognises its copy
                     from rclpy.serialization import serialize_message
                     msg = serialize_message(msg)
-                self.local(msg)                  # the pair's detector: /diagnostics first
-                self.n_handed += 1
+                local.copies.add(msg)            # its DDS copy, to be skipped
             self.pub.publish(msg)
             return True
 
