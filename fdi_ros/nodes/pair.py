@@ -4,18 +4,37 @@ What loading both components into one container is for C++ users: the two node c
 ``estimator.py`` and ``detector.py`` (``_node_class()``, unchanged) are constructed in the
 same rclpy context (one DDS participant) and spun together by the lean executor
 (``spin_lean`` over both nodes; ``executor:=single``: rclpy's SingleThreadedExecutor with both
-added). ``fdi/estimate`` still goes through DDS (rclpy has no intra-process transport), but
-within one participant and one thread: the detector's callback runs in the next turn of the
-same loop instead of after a wake of another process.
+added).
+
+Intra-process handoff (``intra_process``, default true; what rclcpp's intra-process comms do
+for composed C++ nodes, which rclpy lacks): when the detector's ``estimate_topic`` resolves to
+the estimator's (the same fully qualified name, after namespace and remapping; otherwise a
+line in the log and DDS as before), the estimator hands each estimate it publishes to the
+detector in the same callback, before encoding and publishing it: the detector decides on
+the step's result (``_common.decoded_estimate``: the values its message round-trips to, so
+bit for bit what it would decide on the message) and publishes ``/diagnostics``, then
+``fdi/estimate`` is published over DDS unchanged for every other subscriber. The detector's
+DDS subscription stays, so estimates of other publishers on the topic are still handled; the
+copies of its own process's estimates are recognised by their bytes and skipped
+(``_common.LocalCopies``: rclpy 7.1 gives no publisher GID in the message info and does not
+expose rcl's ``ignore_local_publications``; a byte-identical estimate from a duplicate
+estimator cannot be told apart). The estimator's status reports ``intra_process`` (on, or
+off and why) and the counters ``intra_process_handed`` / ``_copies_skipped`` /
+``_copies_lost``. ``-p intra_process:=false``: the detector takes the estimates over DDS
+only (within one participant and one thread: its callback runs in the next turn of the same
+loop). Bad input is the estimator's business and unchanged: only what it publishes is handed
+over.
 
 Parameters: each node reads its own section of the parameter file by node name
 (``/**/estimator:``, ``/**/detector:``); ``-p k:=v`` applies to both, as rcl does for
 every node of a process (``-p estimator:k:=v``: that node only, matched in the root
 namespace). ``-r __ns:=/left_arm`` moves both; ``-r __node:=`` would give both one name and
 is refused (``-r estimator:__node:=<name>`` renames one).
-``sched_priority``, ``cpu_affinity`` and ``executor`` hold for the whole process and are
-applied once, after both nodes exist: a value given (other than the default) in only one
-section applies to the process; two different non-default values are a start-up error.
+``sched_priority``, ``cpu_affinity``, ``executor`` and ``intra_process`` hold for the whole
+process and are applied once, after both nodes exist: a value given (other than the default)
+in only one section applies to the process; two different non-default values are a start-up
+error. (The standalone nodes declare ``intra_process`` too, so one file serves both set-ups,
+and ignore it.)
 Start-up errors of either node give the standalone node's one line (``estimator: error: …``
 / ``detector: error: …``) and exit code 2.
 
