@@ -167,6 +167,9 @@ def filterpy_ekf_run(cfg, t, Y, U):
             f.F, f.Q = Phi, Qd
             f.predict()
         f.update(Y[k], HJ, Hx)
+        if ref._ell_j >= 0:      # EKF-NL's load compensation, updated as ParameterEKF does
+            ref.z = f.x
+            ref._update_load_compensation()
         out[k] = f.x
     return out
 
