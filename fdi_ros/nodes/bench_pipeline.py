@@ -15,7 +15,7 @@ publication of it to the detector's publication of its ``/diagnostics`` array an
 array's reception by the listener, median/p90/p99/max, with the hops on the way (command of
 the same stamp, estimate); per node set-up (``LATENCY_VARIANTS``: rclpy's executor and typed
 messages as before, the shipped defaults, the defaults under SCHED_FIFO, the composed pair
-with and without SCHED_FIFO). Uses the
+with and without SCHED_FIFO, with its intra-process handoff and without it). Uses the
 launch-free harness, a domain id of its own and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
 the estimator runs the compiled backend (``backend:=numba``).
 
