@@ -155,12 +155,15 @@ def test_pair_reset_service(pair):
     assert_once(pair, mark)
 
 
-@pytest.mark.parametrize("executor, intra", [("lean", "true"), ("single", "true"), ("lean", "false")])
-def test_pair_in_a_namespace(ros_env, tmp_path, executor, intra):
-    """Namespaced; with the lean executor (default) and rclpy's SingleThreadedExecutor; with
-    the intra-process handoff and without it (the detector takes the estimates over DDS)."""
+@pytest.mark.parametrize("executor, intra, raw", [("lean", "true", "true"), ("single", "true", "false"),
+                                                  ("lean", "false", "true")])
+def test_pair_in_a_namespace(ros_env, tmp_path, executor, intra, raw):
+    """Namespaced; with the lean executor (default) and rclpy's SingleThreadedExecutor with
+    typed messages (raw_cdr false: the estimate's copy is recognised by rclpy's serialised
+    bytes); with the intra-process handoff and without it (the estimates over DDS)."""
     p = PairPipeline(tmp_path, namespaces=("left_arm",),
-                     extra_args=["-p", f"executor:={executor}", "-p", f"intra_process:={intra}"])
+                     extra_args=["-p", f"executor:={executor}", "-p", f"intra_process:={intra}",
+                                 "-p", f"raw_cdr:={raw}"])
     try:
         bag = _bag("set4")
         mark = len(p.listener.diagnostics)
