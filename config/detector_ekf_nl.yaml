@@ -3,7 +3,7 @@
 # rules: detector_rules
 # runs: 400 (fault-free sets [1, 2, 3, 4], seeds 1000..1009, seeds 2000..2009, 40 variants per set and family)
 # margin: 0.1
-# max statistic: {'actuator_current': 0.8445, 'position_sensor': 2.1224}
+# max statistic: {'actuator_current': 0.8443, 'position_sensor': 2.115}
 # worst run: {'actuator_current': 'set3_cal2007_nofault', 'position_sensor': 'set4_cal1028_nofault'}
 /**/detector:
   ros__parameters:
@@ -20,7 +20,7 @@
       on_count: 2
       off_count: 3
       warn_fraction: 0.8
-      C: 0.9289
+      C: 0.9288
       direction: 1
       hold: 3
       step_gate_param: n_f
@@ -39,7 +39,7 @@
       on_count: 2
       off_count: 2
       warn_fraction: 0.8
-      C: 2.3347
+      C: 2.3265
       direction: 0
       hold: 3
       nis_gate: 40.0

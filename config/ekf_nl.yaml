@@ -13,8 +13,8 @@
 #  - Q2 keeps the seed's pseudonoise rule (1 sigma/step = 0.2 x fault size); decay as the seed.
 #  - Load compensation (README, "Tuning"): the load the filter carries in f_a (as -f_a > 0)
 #    moves its current limit and anti-windup to where the plant's are (rate 0.3 per sample,
-#    dropping at once), and the limit is a softplus clip 0.5 A wide (a drive's limiter)
-#    instead of imax*tanh(i/imax).
+#    dropping at once), and the limit is a clip with rounded corners (half width 0.5 A: a
+#    drive's limiter) instead of imax*tanh(i/imax).
 /**/estimator:
   ros__parameters:
     preset: ekf_nl

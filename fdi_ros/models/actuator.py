@@ -54,7 +54,7 @@ class ActuatorParams:
     antiwindup: float = 1.0  # soft model: 1 = smooth anti-windup of i2, 0 = none
     aw_di: float = 0.5       # soft anti-windup: width of the current gate around imax [A]
     aw_de: float = 1.0       # soft anti-windup: width of the speed-error gate [rad/s]
-    limit_width: float = 0.0  # soft current limit: 0 = imax·tanh(i/imax); > 0 = softplus clip of this width [A]
+    limit_width: float = 0.0  # soft current limit: 0 = imax·tanh(i/imax); > 0 = clip with rounded corners of this half width [A]
 
     def with_(self, **kw) -> "ActuatorParams":
         return replace(self, **kw)
@@ -147,23 +147,24 @@ def _logistic(v):
     return 0.5 * (1.0 + np.tanh(0.5 * v))
 
 
-def _softplus(x, w):
-    return w * np.logaddexp(0.0, x / w)
-
-
 def current_limit(q: ActuatorParams, i):
     """The soft model's current limit ``i_m(i)`` and its slope ``di_m/di``: ``imax·tanh(i/imax)``
-    (``limit_width = 0``, ACTUATOR.md's soft model) or the softplus clip
-    ``i − w·ln(1 + e^{(i − imax)/w}) + w·ln(1 + e^{(−i − imax)/w})`` of width ``w =
-    limit_width``, which follows a hard limit to within ≈ 0.7·w at ±imax (a drive's current
-    limiter) and is still differentiable."""
+    (``limit_width = 0``, ACTUATOR.md's soft model) or a clip with rounded corners of half
+    width ``w = limit_width`` (a drive's current limiter): ``i_m = i`` for ``|i| ≤ imax − w``,
+    ``±imax`` for ``|i| ≥ imax + w``, and in between, with ``s = (|i| − imax + w)/(2w)``,
+    ``|i_m| = imax − w + 2w·(s − s³ + s⁴/2)``, whose slope ``1 − 3s² + 2s³`` falls smoothly
+    from 1 to 0 (i_m is twice continuously differentiable; no transcendental function)."""
     i = np.asarray(i, float)
     w = q.limit_width
     if w <= 0.0:
         t = np.tanh(i / q.imax)
         return q.imax * t, 1.0 - t * t
-    im = i - _softplus(i - q.imax, w) + _softplus(-i - q.imax, w)
-    return im, 1.0 - _logistic((i - q.imax) / w) - _logistic((-i - q.imax) / w)
+    a = np.abs(i)
+    s = (a - (q.imax - w)) / (2.0 * w)
+    band = (q.imax - w) + (2.0 * w) * (s - s * s * s + 0.5 * s * s * s * s)
+    mag = np.where(s <= 0.0, a, np.where(s >= 1.0, q.imax, band))
+    slope = np.where(s <= 0.0, 1.0, np.where(s >= 1.0, 0.0, 1.0 - 3.0 * s * s + 2.0 * s * s * s))
+    return np.copysign(mag, i), slope
 
 
 def _aw_gate(q: ActuatorParams, i_ref, e):

@@ -126,15 +126,20 @@ def aw_gate_g(q, i_ref, e):
 @njit(cache=True, nogil=True)
 def current_limit(q, i):
     """``actuator.current_limit``'s ``i_m`` on a scalar: ``imax·tanh(i/imax)``
-    (``limit_width`` 0) or the softplus clip of width ``limit_width``."""
+    (``limit_width`` 0) or the clip with rounded corners of half width ``limit_width``."""
     imax = q[2]
     w = q[17]
     if w <= 0.0:
         return imax * math.tanh(i / imax)
-    a = (i - imax) / w
-    b = (-i - imax) / w
-    return (i - w * (max(a, 0.0) + math.log1p(math.exp(-abs(a))))
-            + w * (max(b, 0.0) + math.log1p(math.exp(-abs(b)))))
+    a = abs(i)
+    s = (a - (imax - w)) / (2.0 * w)
+    if s <= 0.0:
+        m = a
+    elif s >= 1.0:
+        m = imax
+    else:
+        m = (imax - w) + (2.0 * w) * (s - s * s * s + 0.5 * s * s * s * s)
+    return m if i >= 0.0 else -m
 
 
 @njit(cache=True, nogil=True)
@@ -145,7 +150,12 @@ def current_limit_slope(q, i):
     if w <= 0.0:
         t = math.tanh(i / imax)
         return 1.0 - t * t
-    return 1.0 - _logistic((i - imax) / w) - _logistic((-i - imax) / w)
+    s = (abs(i) - (imax - w)) / (2.0 * w)
+    if s <= 0.0:
+        return 1.0
+    if s >= 1.0:
+        return 0.0
+    return 1.0 - 3.0 * s * s + 2.0 * s * s * s
 
 
 @njit(cache=True, nogil=True)
