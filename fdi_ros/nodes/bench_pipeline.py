@@ -137,9 +137,17 @@ class _RawListener:
     ``{key: value}`` per prefix in ``est``); ``stamps[topic]``: {stamp: (source_ns,
     received_ns)} of the first message per stamp; ``quiet(topic)``: a best-effort depth-1
     subscription on a node that is never spun (it only makes a replay's
-    ``wait_for_subscribers`` count this process on that topic, at no cost)."""
+    ``wait_for_subscribers`` count this process on that topic, at no cost).
 
-    def __init__(self, name="fdi_bench", depth=10000):
+    ``mode`` (FDI_BENCH_LISTENER): ``lean`` (default) waits on ``/diagnostics`` alone (one
+    ``rcl`` wait set, no executor) and takes the topics it only timestamps (measurements,
+    commands, estimates: ``watch_stamps``) right after each ``/diagnostics`` message, when
+    the measured chain is done, and at least every 50 ms; their DDS timestamps are the same
+    whenever they are taken. So the measuring process wakes once per sample, as a dashboard
+    subscribed to ``/diagnostics`` does, instead of three times with rclpy's executor at the
+    moments the pipeline works (``executor``: as before 2026-12-14, for comparison)."""
+
+    def __init__(self, name="fdi_bench", depth=10000, mode=None):
         import threading
 
         import rclpy
@@ -161,11 +169,18 @@ class _RawListener:
         self.est = {}
         self.stamps = {}
         self.subs = {}
+        self.mode = mode or os.environ.get("FDI_BENCH_LISTENER", "lean")
+        if self.mode not in ("lean", "executor"):
+            raise SystemExit(f"FDI_BENCH_LISTENER: expected 'lean' or 'executor', got {self.mode!r}")
+        self._woken = []         # lean: (subscription, handle) waited on
+        self._taken = []         # lean: (subscription, handle) taken after each wake
+        self._version = 0
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._stop = False
         self.cpu0 = os.times()
-        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread = threading.Thread(target=self._spin_lean if self.mode == "lean" else self._spin,
+                                       daemon=True)
         self.thread.start()
 
     def _spin(self):
@@ -177,7 +192,45 @@ class _RawListener:
                     return
                 raise
 
-    def _subscribe(self, topic, msg_type, handle):
+    def _spin_lean(self):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        def take_all(sub, handle):
+            while True:
+                with sub.handle:
+                    r = sub.handle.take_message(sub.msg_type, True)
+                if r is None:
+                    return
+                handle(r[0], r[1])
+        while not self._stop and self.ctx.ok():
+            version, woken, taken = self._version, list(self._woken), list(self._taken)
+            if not woken:
+                time.sleep(0.01)
+                for sub, handle in taken:
+                    take_all(sub, handle)
+                continue
+            with self.ctx.handle:
+                ws = _rclpy.WaitSet(len(woken), 0, 0, 0, 0, 0, self.ctx.handle)
+            while not self._stop and self.ctx.ok() and version == self._version:
+                ws.clear_entities()
+                for sub, _h in woken:
+                    with sub.handle:
+                        ws.add_subscription(sub.handle)
+                ws.wait(50_000_000)
+                ready = ws.get_ready_entities("subscription")
+                for sub, handle in woken:
+                    if sub.handle.pointer in ready:
+                        take_all(sub, handle)
+                for sub, handle in taken:
+                    take_all(sub, handle)
+
+    def _subscribe(self, topic, msg_type, handle, wake=True):
+        if self.mode == "lean":
+            sub = self.node.create_subscription(msg_type, topic, lambda *a: None, self.qos, raw=True)
+            self.subs[topic] = sub
+            (self._woken if wake else self._taken).append((sub, handle))
+            self._version += 1
+            return
         holder = []
 
         def cb(b, info):
@@ -223,7 +276,7 @@ class _RawListener:
             if st is not None and st not in d:
                 with lock:
                     d[st] = (info["source_timestamp"], info["received_timestamp"])
-        self._subscribe(topic, msg_type, handle)
+        self._subscribe(topic, msg_type, handle, wake=False)
 
     def quiet(self, topic, msg_type):
         self.idle.create_subscription(msg_type, topic, lambda m: None, self.qos_quiet)
@@ -740,6 +793,8 @@ LATENCY_VARIANTS = {
     "pair_fifo": (50, [], "pair"),
     "pair_dds": (0, ["-p", "intra_process:=false"], "pair"),
     "pair_dds_fifo": (50, ["-p", "intra_process:=false"], "pair"),
+    "slice": (0, ["-p", "sched_slice_us:=100"]),
+    "pair_slice": (0, ["-p", "sched_slice_us:=100"], "pair"),
 }
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
@@ -775,7 +830,10 @@ def run_latency(quick: bool) -> dict:
                 own = set_sched(prio) if prio else None      # the listener's threads
                 try:
                     load = loadavg()
-                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2, replay_args=sched)
+                    # the replay: the scheduling of the variant (priority, slice)
+                    rargs = sched + [a for i, a in enumerate(extra) if "sched_slice_us" in a
+                                     or (i + 1 < len(extra) and "sched_slice_us" in extra[i + 1])]
+                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2, replay_args=rargs)
                     lis = pl.listener
                     with lis.lock:
                         meas = dict(lis.stamps["actuator/joint_states"])
