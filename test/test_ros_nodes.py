@@ -51,8 +51,6 @@ DETECTOR = {"faults": ["actuator_current", "position_sensor"],
     ({"sched_priority": 200}, "sched_priority"),
     ({"cpu_affinity": [4096]}, "cpu_affinity"),
     ({"executor": "multi"}, "executor"),
-    ({"sched_slice_us": 50}, "sched_slice_us"),
-    ({"sched_slice_us": 2.5}, "sched_slice_us"),
 ])
 def test_estimator_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), **change)})
@@ -68,7 +66,6 @@ def test_estimator_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     ({"stale_timeout": 0.0}, "stale_timeout"),
     ({"actuator_current.bogus": 1}, "bogus"),
     ({"sched_priority": -1}, "sched_priority"),
-    ({"sched_slice_us": 200_000}, "sched_slice_us"),
 ])
 def test_detector_bad_parameter_names_it(ros_env, tmp_path, change, needle):
     p = dict(DETECTOR)
@@ -137,43 +134,6 @@ def test_sched_priority_applied_or_warned(ros_env, tmp_path):
             else:
                 assert sched.startswith("normal scheduler (SCHED_FIFO refused)"), sched
                 assert "sched_priority 1 not applied" in est.output()
-    finally:
-        lis.close()
-
-
-def _thread_slices(pid):
-    """{tid: se.slice [ns]} of every thread of ``pid`` (/proc/<pid>/task/<tid>/sched)."""
-    out = {}
-    for t in os.listdir(f"/proc/{pid}/task"):
-        try:
-            for line in open(f"/proc/{pid}/task/{t}/sched"):
-                if line.startswith("se.slice"):
-                    out[int(t)] = int(line.split(":")[1])
-        except OSError:
-            pass
-    return out
-
-
-def test_sched_slice_applied_or_warned(ros_env, tmp_path):
-    """sched_slice_us: every thread of the node asks the normal scheduler for that slice
-    (Linux >= 6.12), read back in /proc; else a warning and the default slice. The status
-    value ``scheduling`` says which."""
-    f = write_params_file(tmp_path / "p.yaml", {"estimator": dict(good_estimator(), diagnostics_period=0.2)})
-    lis = Listener()
-    try:
-        with NodeProcess("estimator", ["--params-file", str(f), "-p", "sched_slice_us:=300"],
-                         log_dir=tmp_path) as est:
-            got = lis.wait_for(lambda: [status_values(s) for _, _, s in lis.statuses("estimator: filter")],
-                               60, "the estimator's status")
-            sched = got[-1]["scheduling"]
-            if sched.startswith("normal scheduler, slice"):
-                assert sched == "normal scheduler, slice 300 µs", sched
-                slices = _thread_slices(est.proc.pid)
-                if slices:                   # /proc/<pid>/sched needs CONFIG_SCHED_DEBUG
-                    assert len(slices) > 3 and set(slices.values()) == {300_000}, slices
-            else:
-                assert "not supported" in sched or "not applied" in sched, sched
-                assert "sched_slice_us 300" in est.output()
     finally:
         lis.close()
 

@@ -237,7 +237,6 @@ def run_pair(args, timeout=60):
     ({}, {"stale_timeout": 0.0}, "detector", "stale_timeout"),
     ({}, {"position_sensor.rule": "magic"}, "detector", "position_sensor.rule"),
     ({"sched_priority": 10}, {"sched_priority": 20}, "pair", "sched_priority"),
-    ({"sched_slice_us": 100}, {"sched_slice_us": 200}, "pair", "sched_slice_us"),
     ({"executor": "multi"}, {}, "estimator", "executor"),
     ({"intra_process": "maybe"}, {}, "estimator", "intra_process"),
     ({}, {"intra_process": 1}, "detector", "intra_process"),

@@ -200,11 +200,6 @@ SCHED_PARAMS = {
     "sched_priority": 0,
     # CPU numbers the process's threads may run on ([]: unchanged)
     "cpu_affinity": [],
-    # the normal scheduler's time slice requested for every thread [µs] (Linux >= 6.12, EEVDF,
-    # SCHED_OTHER, unprivileged): 0 = the kernel's default (base_slice, ~1.4 ms here); 100-100000:
-    # a shorter slice lets a woken thread preempt a running one sooner (the CPU share is
-    # unchanged). Ignored under SCHED_FIFO (sched_priority > 0)
-    "sched_slice_us": 0,
     # how the node is spun: "lean" (spin_lean) or "single" (rclpy's SingleThreadedExecutor)
     "executor": "lean",
 }
@@ -233,11 +228,6 @@ def check_sched_params(p) -> None:
         raise StartupError(f"parameter 'cpu_affinity': expected a list of CPU numbers 0-{n - 1} "
                            f"([] = all), got {cpus!r}")
     p["cpu_affinity"] = sorted(set(cpus))
-    v = p.get("sched_slice_us", 0)
-    if isinstance(v, bool) or not isinstance(v, int) or not (v == 0 or SLICE_MIN_US <= v <= SLICE_MAX_US):
-        raise StartupError(f"parameter 'sched_slice_us': expected 0 (the kernel's default slice) or an "
-                           f"integer {SLICE_MIN_US}-{SLICE_MAX_US} [µs] (the range the kernel accepts), "
-                           f"got {v!r}")
     if p.get("executor", "lean") not in EXECUTORS:
         raise StartupError(f"parameter 'executor': expected one of {', '.join(EXECUTORS)}, "
                            f"got {p.get('executor')!r}")
@@ -306,53 +296,6 @@ class LocalCopies:
         return False
 
 
-#: the range of a requested EEVDF slice (the kernel clamps sched_attr.sched_runtime to it)
-SLICE_MIN_US, SLICE_MAX_US = 100, 100_000
-#: sched_setattr / sched_getattr system call numbers per machine (no wrapper in Python's os)
-_SCHED_ATTR_NR = {"x86_64": (314, 315), "aarch64": (274, 275), "arm64": (274, 275)}
-
-
-def set_slice(tids, slice_us: int) -> str:
-    """Request the normal scheduler's slice ``slice_us`` µs (0: the kernel's default) for the
-    threads ``tids`` (0 = the calling thread) with ``sched_setattr(SCHED_OTHER,
-    sched_runtime)``, keeping each thread's nice value. Linux 6.12+ (EEVDF) takes it as the
-    thread's request size: a woken thread with a shorter slice has an earlier virtual deadline
-    and preempts the running one instead of waiting out its slice; the CPU share is that of
-    the thread's weight, as before. Needs no privilege. Returns what is in effect, in words:
-    the slice read back with ``sched_getattr`` (older kernels ignore the request and read
-    back 0: then ``"… not supported by this kernel"``). Raises OSError if the call fails."""
-    import ctypes
-    import os
-    import platform
-    import struct
-
-    nr = _SCHED_ATTR_NR.get(platform.machine())
-    if nr is None or not hasattr(os, "getpriority"):
-        return f"slice {slice_us} µs not supported on {platform.machine() or 'this platform'}"
-    libc = ctypes.CDLL(None, use_errno=True)
-    fmt = "=IIQiIQQQII"          # struct sched_attr, version 1 (56 bytes)
-    got = []
-    for t in tids:
-        try:
-            nice = os.getpriority(os.PRIO_PROCESS, t)
-        except ProcessLookupError:
-            continue
-        buf = ctypes.create_string_buffer(struct.pack(fmt, 56, 0, 0, nice, 0, slice_us * 1000, 0, 0, 0, 0), 56)
-        if libc.syscall(nr[0], t, buf, 0) != 0:
-            e = ctypes.get_errno()
-            if e == 3:               # ESRCH: the thread ended meanwhile
-                continue
-            raise OSError(e, os.strerror(e))
-        out = ctypes.create_string_buffer(56)
-        if libc.syscall(nr[1], t, out, 56, 0) == 0:
-            got.append(struct.unpack(fmt, out.raw)[5])
-    if not slice_us:
-        return "default slice"
-    if not got or not all(got):
-        return f"slice {slice_us} µs not supported by this kernel (EEVDF custom slices: Linux >= 6.12)"
-    return f"slice {min(got) // 1000} µs"
-
-
 #: while not None (``deferred_sched``): apply_sched records its calls here instead of acting
 _SCHED_DEFERRED = None
 
@@ -360,7 +303,7 @@ _SCHED_DEFERRED = None
 class deferred_sched:
     """``with deferred_sched() as calls:`` nodes constructed inside call :func:`apply_sched`
     as usual, but nothing is applied: each call is recorded in ``calls`` as
-    ``(priority, cpus, slice_us)`` (and answers "deferred"), so that a process holding several nodes
+    ``(priority, cpus)`` (and answers "deferred"), so that a process holding several nodes
     (the composed pair) applies the scheduling once, after all of them exist."""
 
     def __enter__(self):
@@ -374,17 +317,16 @@ class deferred_sched:
         _SCHED_DEFERRED = None
 
 
-def apply_sched(priority: int, cpus=(), logger=None, slice_us: int = 0) -> str:
+def apply_sched(priority: int, cpus=(), logger=None) -> str:
     """Put every thread of this process (rclpy's and the DDS threads already started; threads
     started later inherit it) under SCHED_FIFO ``priority`` (0: leave the scheduler alone)
-    and onto ``cpus`` (empty: leave the affinity alone); at the normal scheduler, request the
-    slice ``slice_us`` (:func:`set_slice`; 0: leave it alone). Not being permitted is a
-    warning, not an error: the node runs with the normal scheduler. Returns what is in
-    effect, in words (the nodes report it in their status)."""
+    and onto ``cpus`` (empty: leave the affinity alone). Not being permitted is a warning, not
+    an error: the node runs with the normal scheduler. Returns what is in effect, in words
+    (the nodes report it in their status)."""
     import os
 
     if _SCHED_DEFERRED is not None:
-        _SCHED_DEFERRED.append((priority, list(cpus), slice_us))
+        _SCHED_DEFERRED.append((priority, list(cpus)))
         return "deferred"
     tids = []
     try:
@@ -423,21 +365,6 @@ def apply_sched(priority: int, cpus=(), logger=None, slice_us: int = 0) -> str:
         else:
             if logger is not None:
                 logger.info(f"real-time scheduling: SCHED_FIFO priority {priority} on {len(tids)} threads")
-    if slice_us and not (done and done[0].startswith("SCHED_FIFO")):
-        try:
-            state = set_slice(tids, slice_us)
-        except OSError as e:
-            state = f"slice {slice_us} µs not applied: {e.strerror or e}"
-        ok = " not " not in state
-        if logger is not None:
-            if ok:
-                logger.info(f"normal scheduler, {state} on {len(tids)} threads")
-            else:
-                logger.warning(f"sched_slice_us {slice_us}: {state}; running with the kernel's default slice")
-        if done and done[0].startswith("normal scheduler (SCHED_FIFO refused)"):
-            done.insert(1, state)
-        else:
-            done.insert(0, f"normal scheduler, {state}" if ok else state)
     return "; ".join(done) or "normal scheduler"
 
 

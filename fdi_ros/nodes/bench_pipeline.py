@@ -793,8 +793,6 @@ LATENCY_VARIANTS = {
     "pair_fifo": (50, [], "pair"),
     "pair_dds": (0, ["-p", "intra_process:=false"], "pair"),
     "pair_dds_fifo": (50, ["-p", "intra_process:=false"], "pair"),
-    "slice": (0, ["-p", "sched_slice_us:=100"]),
-    "pair_slice": (0, ["-p", "sched_slice_us:=100"], "pair"),
 }
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
@@ -830,10 +828,7 @@ def run_latency(quick: bool) -> dict:
                 own = set_sched(prio) if prio else None      # the listener's threads
                 try:
                     load = loadavg()
-                    # the replay: the scheduling of the variant (priority, slice)
-                    rargs = sched + [a for i, a in enumerate(extra) if "sched_slice_us" in a
-                                     or (i + 1 < len(extra) and "sched_slice_us" in extra[i + 1])]
-                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2, replay_args=rargs)
+                    stamps, seen = pl.replay(1.0, bag=bag, wait_n=2, replay_args=sched)
                     lis = pl.listener
                     with lis.lock:
                         meas = dict(lis.stamps["actuator/joint_states"])

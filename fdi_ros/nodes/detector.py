@@ -140,8 +140,7 @@ def _node_class():
             self.last_stale_pub = None
             self.n = 0
             self.create_timer(min(p["stale_timeout"] / 10, 0.1), self.on_timer)
-            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger(),
-                                     p["sched_slice_us"])
+            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
             self.executor_kind = p["executor"]
             self.get_logger().info(
                 "faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "

@@ -172,8 +172,7 @@ def _node_class():
             self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
             self.create_timer(p["diagnostics_period"], self.publish_status, clock=steady)
             # last: every thread rclpy and DDS have started by now gets the scheduling
-            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger(),
-                                     p["sched_slice_us"])
+            self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
             self.executor_kind = p["executor"]
             self.get_logger().info(
                 f"preset {self.config.preset} (model {self.config.model}, estimating "

@@ -30,7 +30,7 @@ Parameters: each node reads its own section of the parameter file by node name
 every node of a process (``-p estimator:k:=v``: that node only, matched in the root
 namespace). ``-r __ns:=/left_arm`` moves both; ``-r __node:=`` would give both one name and
 is refused (``-r estimator:__node:=<name>`` renames one).
-``sched_priority``, ``cpu_affinity``, ``sched_slice_us``, ``executor`` and ``intra_process`` hold for the whole
+``sched_priority``, ``cpu_affinity``, ``executor`` and ``intra_process`` hold for the whole
 process and are applied once, after both nodes exist: a value given (other than the default)
 in only one section applies to the process; two different non-default values are a start-up
 error. (The standalone nodes declare ``intra_process`` too, so one file serves both set-ups,
@@ -105,8 +105,7 @@ def build(argv):
             handoff = link(*nodes)
         else:
             handoff = nodes[0].local_state = "off (intra_process false): over DDS"
-        sched = apply_sched(p["sched_priority"], p["cpu_affinity"], nodes[0].get_logger(),
-                            p["sched_slice_us"])
+        sched = apply_sched(p["sched_priority"], p["cpu_affinity"], nodes[0].get_logger())
         for n in nodes:                     # what the statuses report, and how run_node spins
             n.sched = sched
             n.executor_kind = p["executor"]

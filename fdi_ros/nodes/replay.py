@@ -95,8 +95,7 @@ class Replay:
         pace_topic = str(declare(node, "pace_topic", ""))
         pace_type = str(declare(node, "pace_type", "diagnostic_msgs/msg/DiagnosticArray"))
         self.max_ahead = declare(node, "max_ahead", 1.0)
-        self.sched_p = {k: declare(node, k, SCHED_PARAMS[k]) for k in ("sched_priority", "cpu_affinity",
-                                                                        "sched_slice_us")}
+        self.sched_p = {k: declare(node, k, SCHED_PARAMS[k]) for k in ("sched_priority", "cpu_affinity")}
         self._check_params(depth)
         check_sched_params(self.sched_p)
         if isinstance(topics, str):
@@ -159,7 +158,7 @@ class Replay:
                 raise StartupError(f"parameter 'pace_type': unknown message type {pace_type!r}")
             self.pace_sub = node.create_subscription(cls, pace_topic, lambda m: None, qos, raw=True)
         self.sched = apply_sched(self.sched_p["sched_priority"], self.sched_p["cpu_affinity"],
-                                 node.get_logger(), self.sched_p["sched_slice_us"])
+                                 node.get_logger())
 
     def _check_params(self, depth):
         def num(name, v, lo, strict=True):
