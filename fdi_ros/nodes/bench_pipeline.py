@@ -476,7 +476,9 @@ def _node_params(tmp, qos_depth=None, backend="numba"):
 
 def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     """Ten namespaced estimator+detector pairs at 100 Hz each (see the module docstring).
-    FDI_BENCH_MULTI_SCHED_PRIORITY (default 0): ``sched_priority`` of every node and replay."""
+    FDI_BENCH_MULTI_SCHED_PRIORITY (default 0): ``sched_priority`` of every node and replay;
+    FDI_BENCH_MULTI_PAIR=1: each pair as one composed ``pair`` process (10 processes, CPU per
+    pair process) instead of an estimator and a detector process (20)."""
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401  (loads the type support)
     from sensor_msgs.msg import JointState
 
@@ -485,6 +487,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     seconds = 3.0 if quick else 30.0
     prio = int(os.environ.get("FDI_BENCH_MULTI_SCHED_PRIORITY", "0"))
     sched = ["-p", f"sched_priority:={prio}"] if prio else []
+    composed = os.environ.get("FDI_BENCH_MULTI_PAIR", "0") == "1"
     bag = Path(tmp) / "cont"
     n = continuous_bag(bag, seconds)
     pfile = _node_params(tmp)
@@ -497,7 +500,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     procs = {}
     try:
         for ns in nss:
-            for node in ("estimator", "detector"):
+            for node in (("pair",) if composed else ("estimator", "detector")):
                 procs[f"{ns}/{node}"] = NodeProcess(node, ["--params-file", str(pfile), "-r", f"__ns:=/{ns}",
                                                            *sched], log_dir=tmp, name=f"{ns}_{node}")
 
@@ -578,8 +581,12 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
             lag_first, lag_last = statistics.median(lat[:q]), statistics.median(lat[-q:])
         else:
             lat_med = lat_p99 = lat_max = lag_first = lag_last = float("nan")
-        est_cpu = (cpu1[f"{ns}/estimator"] - cpu0[f"{ns}/estimator"]) / wall
-        det_cpu = (cpu1[f"{ns}/detector"] - cpu0[f"{ns}/detector"]) / wall
+        if composed:                 # one process: its CPU counted as the estimator's
+            est_cpu = (cpu1[f"{ns}/pair"] - cpu0[f"{ns}/pair"]) / wall
+            det_cpu = 0.0
+        else:
+            est_cpu = (cpu1[f"{ns}/estimator"] - cpu0[f"{ns}/estimator"]) / wall
+            det_cpu = (cpu1[f"{ns}/detector"] - cpu0[f"{ns}/detector"]) / wall
         ev = est_end[ns]
         e_proc = int(ev.get("processed", "0"))
         e_meas = int(ev.get("measurements", "0"))
@@ -592,6 +599,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
         per_pair.append({"ns": ns, "published": n, "measurements_seen": len(ms), "diagnosed": len(first),
                          "estimator_received": e_meas, "estimator_processed": e_proc,
                          "estimator_pending": e_pend, "estimator_scheduling": ev.get("scheduling", "?"),
+                         "estimator_status": ev,      # its latest status: every counter, last_problem
                          "replay_cpu_percent": 100 * (rep_cpu[ns]) / wall,
                          "estimator_cpu_percent": 100 * est_cpu, "detector_cpu_percent": 100 * det_cpu,
                          # per sample (independent of the wall time, which includes the replays'
@@ -603,7 +611,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
                          "falls_behind": bool(behind)})
     busy = (m1[0] - m0[0]) / max(m1[1] - m0[1], 1)
     return {"name": "pipeline_multi", "pairs": pairs, "bag_seconds": seconds, "rate_hz": 100.0,
-            "sched_priority": prio, "replay_exit_codes": rep_rc,
+            "sched_priority": prio, "composed": composed, "replay_exit_codes": rep_rc,
             "wall_s": wall, "listener_drain_s": drain_s, "pairs_detail": per_pair,
             "listener_cpu_percent": 100 * lis_cpu / wall,
             "nodes_cpu_percent_total": sum(r["estimator_cpu_percent"] + r["detector_cpu_percent"] for r in per_pair),
@@ -876,17 +884,31 @@ def print_result(r: dict) -> None:
                   f"{p['estimator_processed']}, pending {p['estimator_pending']}); latency measurement "
                   f"published -> /diagnostics published median {p['latency_ms_median']:.2f} ms, p99 "
                   f"{p['latency_ms_p99']:.2f}, max {p['latency_ms_max']:.1f}; first/last tenth "
-                  f"{p['lag_ms_first_tenth']:.2f}/{p['lag_ms_last_tenth']:.2f} ms; CPU estimator "
-                  f"{p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % replay "
-                  f"{p['replay_cpu_percent']:.1f} % of a core over the wall time, estimator "
-                  f"{p['estimator_cpu_ms_per_sample']:.2f} ms detector {p['detector_cpu_ms_per_sample']:.2f} ms "
-                  f"per sample{' FALLS BEHIND' if p['falls_behind'] else ''}")
+                  f"{p['lag_ms_first_tenth']:.2f}/{p['lag_ms_last_tenth']:.2f} ms; CPU "
+                  + (f"pair process {p['estimator_cpu_percent']:.1f} % replay {p['replay_cpu_percent']:.1f} % "
+                     f"of a core over the wall time, pair {p['estimator_cpu_ms_per_sample']:.2f} ms per sample"
+                     if r.get("composed") else
+                     f"estimator {p['estimator_cpu_percent']:.1f} % detector {p['detector_cpu_percent']:.1f} % "
+                     f"replay {p['replay_cpu_percent']:.1f} % of a core over the wall time, estimator "
+                     f"{p['estimator_cpu_ms_per_sample']:.2f} ms detector {p['detector_cpu_ms_per_sample']:.2f} ms "
+                     f"per sample") + f"{' FALLS BEHIND' if p['falls_behind'] else ''}")
+            if p["estimator_processed"] < p["estimator_received"]:
+                ev = p.get("estimator_status", {})
+                print(f"{n:<16} /{p['ns']}: estimator's last problem: {ev.get('last_problem', '?')!r}; "
+                      + ", ".join(f"{k} {ev[k]}" for k in ("rejected", "out_of_order", "duplicates",
+                                                           "commands_held", "no_command", "future_stamps",
+                                                           "gaps", "missing_samples", "time_jump_resets", "guard_trips")
+                                   if ev.get(k, "0") != "0"))
         print(f"{n:<16} {r['pairs']} pairs at 100 Hz for {r['bag_seconds']:g} s"
+              f"{' as composed pair processes' if r.get('composed') else ''}"
               f"{' (SCHED_FIFO %d)' % r['sched_priority'] if r.get('sched_priority') else ''}: nodes use "
-              f"{r['nodes_cpu_percent_total']:.0f} % of one core in total (median estimator "
-              f"{r['estimator_cpu_percent_median']:.1f} %, detector {r['detector_cpu_percent_median']:.1f} %; "
-              f"per sample {r['estimator_cpu_ms_per_sample_median']:.2f} / "
-              f"{r['detector_cpu_ms_per_sample_median']:.2f} ms), "
+              f"{r['nodes_cpu_percent_total']:.0f} % of one core in total "
+              + (f"(median per pair process {r['estimator_cpu_percent_median']:.1f} %, per sample "
+                 f"{r['estimator_cpu_ms_per_sample_median']:.2f} ms), " if r.get("composed") else
+                 f"(median estimator {r['estimator_cpu_percent_median']:.1f} %, detector "
+                 f"{r['detector_cpu_percent_median']:.1f} %; per sample "
+                 f"{r['estimator_cpu_ms_per_sample_median']:.2f} / "
+                 f"{r['detector_cpu_ms_per_sample_median']:.2f} ms), ") +
               f"the ten replays {r['replays_cpu_percent_total']:.0f} %, the listener "
               f"{r['listener_cpu_percent']:.0f} %; machine busy {r['machine_busy_percent_of_all_cores']:.0f} % "
               f"of {r['cores']} cores (all users); load {r['loadavg_start']} -> {r['loadavg_end']}; "
