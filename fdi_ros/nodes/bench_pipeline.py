@@ -15,7 +15,8 @@ publication of it to the detector's publication of its ``/diagnostics`` array an
 array's reception by the listener, median/p90/p99/max, with the hops on the way (command of
 the same stamp, estimate); per node set-up (``LATENCY_VARIANTS``: rclpy's executor and typed
 messages as before, the shipped defaults, the defaults under SCHED_FIFO, the composed pair
-with and without SCHED_FIFO, with its intra-process handoff and without it). Uses the
+with and without SCHED_FIFO, with its intra-process handoff and without it, pinned to one
+CPU), per round and over all rounds' samples together. Uses the
 launch-free harness, a domain id of its own and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``;
 the estimator runs the compiled backend (``backend:=numba``).
 
@@ -766,7 +767,7 @@ def _latency_stats(stamps, seen, meas, est, cmd=None) -> dict:
                 hop_det.append((src - est[s][0]) / 1e6)
     if not to_arr:
         return {"samples": 0, "published": len(stamps)}
-    out = {"samples": len(to_arr), "published": len(stamps)}
+    out = {"samples": len(to_arr), "published": len(stamps), "_latencies_ms": list(to_arr)}
     for key, lat in (("latency_ms", to_arr), ("to_publication_ms", to_pub)):
         lat.sort()
         out.update({f"{key}_median": statistics.median(lat), f"{key}_p90": _pct(lat, 0.90),
@@ -790,7 +791,9 @@ def _latency_stats(stamps, seen, meas, est, cmd=None) -> dict:
 #: one process (``nodes/pair.py``: one rclpy context, one lean executor, the intra-process
 #: handoff of the estimates: its default), ``pair_fifo`` that under SCHED_FIFO 50;
 #: ``pair_dds`` / ``pair_dds_fifo`` the pair without the handoff (``intra_process:=false``:
-#: the detector takes the estimates over DDS, as before it). A third element ``"pair"`` marks
+#: the detector takes the estimates over DDS, as before it); ``pair_cpu1`` the pair with all
+#: its threads on CPU 1 (``cpu_affinity:=[1]``: the DDS receive thread wakes the executor's
+#: thread on its own CPU instead of waking a second, idle one). A third element ``"pair"`` marks
 #: the composed set-up. (With the handoff the detector publishes /diagnostics before the
 #: estimator publishes the estimate: its hop "estimate -> /diagnostics published" is negative.)
 LATENCY_VARIANTS = {
@@ -801,6 +804,7 @@ LATENCY_VARIANTS = {
     "pair_fifo": (50, [], "pair"),
     "pair_dds": (0, ["-p", "intra_process:=false"], "pair"),
     "pair_dds_fifo": (50, ["-p", "intra_process:=false"], "pair"),
+    "pair_cpu1": (0, ["-p", "cpu_affinity:=[1]"], "pair"),
 }
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
@@ -823,6 +827,7 @@ def run_latency(quick: bool) -> dict:
             raise SystemExit(f"FDI_BENCH_LATENCY_VARIANTS: unknown variant {v!r} "
                              f"(known: {', '.join(LATENCY_VARIANTS)})")
     out = {"name": "pipeline_latency", "rounds": rounds, "variants": {}}
+    pooled = {}        # variant: every sample's latency of every round (measurement -> received)
     with tempfile.TemporaryDirectory(prefix="fdi_bench_") as tmp:
         bag = "set4"
         if not quick:
@@ -843,6 +848,7 @@ def run_latency(quick: bool) -> dict:
                         est = dict(lis.stamps.get("fdi/estimate", {}))
                         cmd = dict(lis.stamps["actuator/speed_command"])
                     st = _latency_stats(stamps, seen, meas, est, cmd)
+                    pooled.setdefault(v, []).extend(st.pop("_latencies_ms", []))
                     st["loadavg"] = load
                     st["loadavg_end"] = loadavg()
                     # the filter's own share: the estimator's compute time per step (its status)
@@ -866,6 +872,12 @@ def run_latency(quick: bool) -> dict:
                 summ[k] = statistics.median(r[k] for r in ok)
         summ["p99_le_2ms_rounds"] = sum(1 for r in ok if r["latency_ms_p99"] <= 2.0)
         summ["rounds_with_samples"] = len(ok)
+        lat = sorted(pooled.get(v, []))
+        if lat:        # all rounds' samples together: the p99 a user of this set-up sees
+            summ.update({"pooled_samples": len(lat), "pooled_latency_ms_median": statistics.median(lat),
+                         "pooled_latency_ms_p99": _pct(lat, 0.99), "pooled_latency_ms_p999": _pct(lat, 0.999),
+                         "pooled_latency_ms_max": lat[-1],
+                         "pooled_within_2ms_percent": 100.0 * sum(1 for x in lat if x <= 2.0) / len(lat)})
         out[v + "_summary"] = summ
     d = out.get(names[0] + "_summary", {})
     out.update({k: v for k, v in d.items() if k.startswith("latency_ms")})
@@ -963,5 +975,10 @@ def print_result(r: dict) -> None:
                       f"{sm['latency_ms_median']:.2f} ms, p99 {sm['latency_ms_p99']:.2f} ms, max "
                       f"{sm['latency_ms_max']:.2f} ms; p99 <= 2 ms in {sm['p99_le_2ms_rounds']}/"
                       f"{sm['rounds_with_samples']} rounds")
+            if "pooled_latency_ms_p99" in sm:
+                print(f"{n:<16} {v:<8} all {sm['pooled_samples']} samples of the rounds together: median "
+                      f"{sm['pooled_latency_ms_median']:.2f} ms, p99 {sm['pooled_latency_ms_p99']:.2f} ms, "
+                      f"p99.9 {sm['pooled_latency_ms_p999']:.2f} ms, max {sm['pooled_latency_ms_max']:.2f} ms; "
+                      f"{sm['pooled_within_2ms_percent']:.2f} % <= 2 ms")
     else:
         print(f"{n:<16} no samples")
