@@ -186,6 +186,29 @@ def test_pair_in_a_namespace(ros_env, tmp_path, executor, intra, raw):
     assert all(c == 0 for c in codes.values()), codes
 
 
+def test_pair_pinned_to_one_cpu(ros_env, tmp_path):
+    """cpu_affinity (the low-latency set-up at the normal scheduler, docs/NODES.md): every
+    thread of the pair process on the one CPU given, the status says so, and the diagnoses
+    equal the offline run's."""
+    cpu = max(os.sched_getaffinity(0))
+    p = PairPipeline(tmp_path, extra_args=["-p", f"cpu_affinity:=[{cpu}]"])
+    try:
+        bag = _bag("set4")
+        mark = len(p.listener.diagnostics)
+        rp = p.replay(bag, rate=10.0)
+        assert_replay_ok(rp)
+        assert_same(p.collect(mark, bag_stamps(bag)), reference(bag, p.est, p.det))
+        v = copies_done(p, handed=300)
+        assert v["scheduling"] == f"CPUs {cpu}", v["scheduling"]
+        pid = p.procs[("", "pair")].proc.pid
+        tids = os.listdir(f"/proc/{pid}/task")
+        assert len(tids) > 3 and all(os.sched_getaffinity(int(t)) == {cpu} for t in tids), \
+            {t: os.sched_getaffinity(int(t)) for t in tids}
+    finally:
+        codes = p.close()
+    assert all(c == 0 for c in codes.values()), codes
+
+
 def test_pair_bad_input_same_as_separate_nodes(ros_env, tmp_path):
     """The bad-input bag of test_reliability_ros through the pair with the handoff: the
     estimator's exact counters as standalone, one diagnosis per accepted measurement (85),
