@@ -7,7 +7,8 @@ with the handoff every estimate is diagnosed once (its DDS copy recognised and s
 in the estimator's status), an estimate from another publisher on the topic is still
 diagnosed, STALE, the reset service and the bad-input bag behave as with separate nodes; a
 bad parameter in either section gives the standalone node's one-line error and exit code 2
-(no hang); scheduling parameters that disagree between the sections are refused. Each test
+(no hang); scheduling parameters that disagree between the sections are refused; pinned to
+one CPU (``cpu_affinity``) every thread is on it and the diagnoses are unchanged. Each test
 runs in its own ROS domain (conftest); waits are on conditions.
 """
 from __future__ import annotations
