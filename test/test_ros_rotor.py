@@ -1,5 +1,6 @@
 """Launch-free integration test of the rotor: replay → estimator (``rotor`` preset) → detector
-(``rotor_detector`` preset) as separate processes, ``/diagnostics`` collected in-process.
+(``rotor_detector`` preset) as separate processes and as the composed pair (one process, the
+intra-process handoff), ``/diagnostics`` collected in-process.
 
 The estimator runs the rotor preset from ``-p preset:=rotor`` alone (topics
 ``rotor/displacements`` + ``rotor/shaft`` and ``hardware_id: rotor`` come from the rotor
@@ -52,16 +53,24 @@ def offline():
     return {b: run_rotor(read_rotor_bag(_bag(b)), cfg, det) for b in BAGS}
 
 
-@pytest.fixture(scope="module")
-def rotor_pipe(ros_module_env, tmp_path_factory):
+@pytest.fixture(scope="module", params=["separate", "pair"])
+def rotor_pipe(request, ros_module_env, tmp_path_factory):
+    """The rotor nodes as two processes, or as the composed pair (one process, the estimates
+    handed to the detector in the process: its default), with the same presets."""
     tmp = tmp_path_factory.mktemp("rotor")
     lis = Listener(estimate_topics=["fdi/estimate"])
-    procs = {
-        "estimator": NodeProcess("estimator", ["-p", "preset:=rotor", "-p", "diagnostics_period:=0.2"],
-                                 log_dir=tmp, name="rotor_estimator"),
-        "detector": NodeProcess("detector", ["-p", "preset:=rotor_detector"], log_dir=tmp,
-                                name="rotor_detector"),
-    }
+    if request.param == "pair":
+        procs = {"pair": NodeProcess("pair", ["-p", "estimator:preset:=rotor",
+                                              "-p", "estimator:diagnostics_period:=0.2",
+                                              "-p", "detector:preset:=rotor_detector"],
+                                     log_dir=tmp, name="rotor_pair")}
+    else:
+        procs = {
+            "estimator": NodeProcess("estimator", ["-p", "preset:=rotor", "-p", "diagnostics_period:=0.2"],
+                                     log_dir=tmp, name="rotor_estimator"),
+            "detector": NodeProcess("detector", ["-p", "preset:=rotor_detector"], log_dir=tmp,
+                                    name="rotor_detector"),
+        }
 
     def alive():
         for n, p in procs.items():
@@ -155,5 +164,13 @@ def test_rotor_bag_through_the_nodes(rotor_pipe, offline, name):
         assert all((levels[f] == 0).all() for f in FAULTS), "the healthy bag raised a status"
     st = [s for _, _, s in lis.statuses("estimator: filter")]
     v = status_values(st[-1])
+    if "pair" in procs:           # every estimate of the bag went to the detector in the process
+        def handed():
+            w = status_values(lis.statuses("estimator: filter")[-1][2])
+            return w["intra_process"].startswith("on (/fdi/estimate to /detector") and \
+                int(w["intra_process_handed"]) == int(w["intra_process_copies_skipped"]) and \
+                int(w["intra_process_handed"]) >= K and w
+        v = lis.wait_for(handed, 30, "the pair's handoff counters")
+        assert v["intra_process_copies_lost"] == "0", v
     print(f"{name}: {K} samples at {RATE}x ({wall:.1f} s), first ERROR {first}; estimator "
           f"compute_ms_mean {float(v['compute_ms_mean']):.3f} ms, measurements {v['measurements']}")
