@@ -724,8 +724,11 @@ def run(name: str, quick: bool) -> dict:
             return run_multi(tmp, quick)
         if name == "pipeline_memory":
             return run_memory(tmp, quick)
-        # FDI_BENCH_RATE_PAIR=1: the composed pair (one process) instead of two node processes
-        pl = _Pipeline(tmp, composed=os.environ.get("FDI_BENCH_RATE_PAIR", "0") == "1")
+        # FDI_BENCH_RATE_PAIR=1: the composed pair (one process) instead of two node processes;
+        # FDI_BENCH_RATE_CPU=<n>: the node processes pinned to CPU n (cpu_affinity)
+        cpu = os.environ.get("FDI_BENCH_RATE_CPU", "")
+        pl = _Pipeline(tmp, composed=os.environ.get("FDI_BENCH_RATE_PAIR", "0") == "1",
+                       node_args=["-p", f"cpu_affinity:=[{int(cpu)}]"] if cpu else ())
         try:
             rates = [10.0] if quick else [10.0, 20.0, 40.0, 80.0, 160.0]
             rows = []
