@@ -809,6 +809,8 @@ LATENCY_VARIANTS = {
     "pair_dds_fifo": (50, ["-p", "intra_process:=false"], "pair"),
     "pair_cpu1": (0, ["-p", "cpu_affinity:=[1]"], "pair"),
 }
+#: the variant whose figures ``pipeline_latency`` reports as its headline (``latency_ms_*``)
+HEADLINE_VARIANT = "pair_cpu1"
 #: (tried and not kept: ``cpu_affinity`` with the estimator on CPU 1 and replay, detector and
 #: listener on CPU 0 under SCHED_FIFO: median 1.80/2.25 ms against 1.62/1.31 unpinned, one
 #: round with a 300 ms tail, load 3.2-3.9)
@@ -882,8 +884,12 @@ def run_latency(quick: bool) -> dict:
                          "pooled_latency_ms_max": lat[-1],
                          "pooled_within_2ms_percent": 100.0 * sum(1 for x in lat if x <= 2.0) / len(lat)})
         out[v + "_summary"] = summ
-    d = out.get(names[0] + "_summary", {})
-    out.update({k: v for k, v in d.items() if k.startswith("latency_ms")})
+    # the headline figures: the recommended low-latency set-up (the pair pinned to one CPU,
+    # docs/NODES.md) when it ran, else the first variant run
+    head = HEADLINE_VARIANT if HEADLINE_VARIANT in names else names[0]
+    d = out.get(head + "_summary", {})
+    out["headline_variant"] = head
+    out.update({k: v for k, v in d.items() if k.startswith(("latency_ms", "pooled_latency_ms"))})
     out["samples"] = sum(r.get("samples", 0) for runs in out["variants"].values() for r in runs)
     return out
 
@@ -983,5 +989,7 @@ def print_result(r: dict) -> None:
                       f"{sm['pooled_latency_ms_median']:.2f} ms, p99 {sm['pooled_latency_ms_p99']:.2f} ms, "
                       f"p99.9 {sm['pooled_latency_ms_p999']:.2f} ms, max {sm['pooled_latency_ms_max']:.2f} ms; "
                       f"{sm['pooled_within_2ms_percent']:.2f} % <= 2 ms")
+        if r.get("headline_variant"):
+            print(f"{n:<16} headline figures (JSON latency_ms_*): {r['headline_variant']}")
     else:
         print(f"{n:<16} no samples")
