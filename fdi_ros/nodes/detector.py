@@ -212,13 +212,11 @@ def _node_class():
                 dec = decode_estimate(msg)
             if dec is None:
                 return
-            out = self._decide(dec)
-            t_ns = dec[0]
-            sec, nsec = divmod(t_ns, 1_000_000_000)
-            self.pub.publish(encode_array(sec, nsec, [self._status_tuple(s) for s in out]))
+            self._publish(dec[0], self._decide(dec))
 
         def _publish(self, t_ns, out):
-            """The statuses of one decision, as on_raw_estimate (raw_cdr) or on_estimate would."""
+            """The statuses of one decision at stamp ``t_ns``: CDR bytes written in Python
+            (raw_cdr) or rclpy's typed message."""
             if self.p["raw_cdr"]:
                 sec, nsec = divmod(t_ns, 1_000_000_000)
                 self.pub.publish(encode_array(sec, nsec, [self._status_tuple(s) for s in out]))
@@ -232,11 +230,7 @@ def _node_class():
             dec = decode_estimate(msg)
             if dec is None:
                 return
-            out = self._decide(dec)
-            arr = DiagnosticArray()
-            arr.header.stamp = msg.header.stamp
-            arr.status = [self._status(s) for s in out]
-            self.pub.publish(arr)
+            self._publish(dec[0], self._decide(dec))
 
         def _decide(self, dec):
             t_ns, est, nis, reset, t, epoch_ns = dec
