@@ -48,6 +48,8 @@ RECIPROCALS = ("taui", "imax", "vsmooth", "N", "Jm", "Jl", "tauf", "aw_di", "aw_
 _AWC = len(SOFT_PARAMS)
 #: first slot of the reciprocals ``1/p`` for p in :data:`RECIPROCALS` (in that order)
 _RCP = _AWC + 1
+#: slot of ``limit_width`` in the packed array (0: the tanh limit)
+_LW = SOFT_PARAMS.index("limit_width")
 #: length of the packed parameter array: :data:`SOFT_PARAMS`, ``exp(imax/aw_di)``, the
 #: reciprocals
 NQ = _RCP + len(RECIPROCALS) + 2
@@ -128,7 +130,7 @@ def current_limit(q, i):
     """``actuator.current_limit``'s ``i_m`` on a scalar: ``imax·tanh(i/imax)``
     (``limit_width`` 0) or the clip with rounded corners of half width ``limit_width``."""
     imax = q[2]
-    w = q[17]
+    w = q[_LW]
     if w <= 0.0:
         return imax * math.tanh(i / imax)
     a = abs(i)
@@ -146,7 +148,7 @@ def current_limit(q, i):
 def current_limit_slope(q, i):
     """``di_m/di`` of :func:`current_limit`."""
     imax = q[2]
-    w = q[17]
+    w = q[_LW]
     if w <= 0.0:
         t = math.tanh(i / imax)
         return 1.0 - t * t
@@ -172,7 +174,7 @@ def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     e = n_f - n_m
     ell = q[ELL]
     i_ref = Kr * (e + i2 * rtaui) + p0 + ell
-    if q[17] > 0.0:
+    if q[_LW] > 0.0:
         i_m = current_limit(q, i_ref) - ell
     else:
         i_m = imax * math.tanh(i_ref * rimax) - ell
