@@ -9,7 +9,10 @@ Topics, one message per sample k, stamped (header and bag time) with the sample 
 - ``/actuator/ground_truth`` (synthetic data only) — ``sensor_msgs/msg/JointState`` with
   ``name: [f_a, f_s, Q_l, n_f, i2, n_m, n_l, s0, s_l]`` and the true values in ``position``.
 - ``/actuator/scenario`` (optional, once, first stamp) — ``std_msgs/msg/String``: JSON of the
-  simulator scenario (fault onsets and windows), for exact delay scoring.
+  simulator scenario (fault onsets and windows), for exact delay scoring. For a
+  continuous-operation run (``fdi make-bags --shift``) it is a
+  :class:`~fdi_ros.sim.shift.ShiftScenario` (``"kind": "shift"``) whose ``episodes`` list
+  every fault and load episode (kind, onset, end, size); :func:`fault_episodes` returns them.
 
 Written with rosbags, so the bags have the ``ros2`` profile and ``ros2msg`` schemas that
 Foxglove and PlotJuggler open directly. Reading uses rosbags' AnyReader (MCAP or sqlite3).
@@ -110,6 +113,9 @@ class ActuatorData:
         From the scenario metadata if present, otherwise from the ground-truth topic
         (first to last sample where the true fault is non-zero)."""
         out = {"actuator_current": None, "position_sensor": None}
+        if self.scenario and self.scenario.get("kind") == "shift":
+            out.update(_shift_scenario(self).fault_windows())   # first episode of each fault
+            return out
         if self.scenario:
             from ..sim.scenario import Scenario
             w = Scenario.from_dict(self.scenario).fault_windows()
@@ -123,6 +129,68 @@ class ActuatorData:
             if nz.size:
                 out[fault] = (float(self.t[nz[0]]), float(self.t[nz[-1]]))
         return out
+
+
+def _shift_scenario(data):
+    from ..sim.shift import ShiftScenario
+    try:
+        return ShiftScenario.from_dict(data.scenario)
+    except (TypeError, ValueError, KeyError) as e:
+        raise BagError(f"bag {data.path}: {SCENARIO} holds a malformed shift scenario: {e}") from None
+
+
+def _runs(t, v):
+    """(onset, end, size) of each maximal run of non-zero values; end = the first zero
+    sample's time (or one sample past the last)."""
+    nz = np.abs(np.nan_to_num(v)) > 0
+    out = []
+    k, K = 0, len(v)
+    dt = float(np.median(np.diff(t))) if K > 1 else 0.0
+    while k < K:
+        if nz[k]:
+            j = k
+            while j + 1 < K and nz[j + 1]:
+                j += 1
+            seg = v[k:j + 1]
+            size = float(seg[np.argmax(np.abs(seg))])
+            end = float(t[j + 1]) if j + 1 < K else float(t[j]) + dt
+            out.append((float(t[k]), end, size))
+            k = j + 1
+        else:
+            k += 1
+    return out
+
+
+def fault_episodes(data) -> dict:
+    """Ground-truth episodes of a bag (:class:`ActuatorData`) or a simulation: kind
+    (``actuator_current``, ``position_sensor``, ``load``) -> list of dicts with ``onset``,
+    ``end`` (seconds from the first sample; the fault is present on [onset, end)), ``size``
+    and ``tags``. From the shift scenario if the bag has one, from a 3 s data set's scenario
+    (one episode per fault, its window; the load step), else from the ground-truth topic
+    (each maximal run of non-zero f_a, f_s, Q_l). Kinds without ground truth are absent."""
+    scen = getattr(data, "scenario", None)
+    if hasattr(scen, "fault_episodes"):          # a SimResult of a shift scenario
+        return scen.fault_episodes()
+    if isinstance(scen, dict) and scen.get("kind") == "shift":
+        return _shift_scenario(data).fault_episodes()
+    if scen is not None:
+        from ..sim.scenario import Scenario
+        s = scen if isinstance(scen, Scenario) else Scenario.from_dict(scen)
+        out = {}
+        for f, w in s.fault_windows().items():
+            size = s.F_a if f == "actuator_current" else s.F_s
+            out[f] = [] if w is None else [{"onset": float(w[0]), "end": float(w[1]), "size": float(size),
+                                            "tags": []}]
+        out["load"] = [] if s.Q_l == 0 else [{"onset": float(s.load_on), "end": float(min(s.load_off, s.duration)),
+                                              "size": float(s.Q_l), "tags": []}]
+        return out
+    truth = getattr(data, "truth", None) or {}
+    out = {}
+    for kind, key in (("actuator_current", "f_a"), ("position_sensor", "f_s"), ("load", "Q_l")):
+        if key in truth:
+            out[kind] = [{"onset": a, "end": b, "size": c, "tags": []}
+                         for a, b, c in _runs(np.asarray(data.t, float), np.asarray(truth[key], float))]
+    return out
 
 
 def _ns(msg, t_bag: int) -> int:

@@ -51,14 +51,62 @@ def _friction(v, drive, Qc, Qs, band):
 
 
 @njit(cache=True, nogil=True)
+def _substep(c, h, x0, x1, x2, x3, x4, x5, u0, p0, p2):
+    """One semi-implicit Euler sub-step of :meth:`ComplexActuator.step` (fault p0 = f_a,
+    load p2 = Q_l held over the sub-step); returns the six new states."""
+    Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, Qsm, Jm, Qcl, Qsl, Jl, tauf, beta = (
+        c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11], c[12], c[13],
+        c[14], c[15])
+    smax = c[16]
+    v_stick, k_stop, d_stop = c[20], c[21], c[22]
+    # ComplexActuator._torques
+    e = x0 - x2
+    i_ref = Kr * (e + x1 / taui) + p0
+    i_m = _clip(i_ref, -imax, imax)
+    sat = (i_ref > imax and e > 0) or (i_ref < -imax and e < 0)
+    d = x4 - x5
+    if d > beta:
+        bl = d - beta
+    elif d < -beta:
+        bl = d + beta
+    else:
+        bl = 0.0
+    Qg = kg * bl + (dg * (x2 / N - x3) if bl != 0.0 else 0.0)
+    over = abs(x5) - smax
+    Qstop = _sign(x5) * (k_stop * over) + d_stop * x3 if over > 0 else 0.0
+    # ComplexActuator.f
+    drive_m = Kq * i_m - bm * x2 - Qg / N
+    drive_l = Qg - p2 - Qstop
+    Fm = _friction(x2, drive_m, Qcm, Qsm, v_stick)
+    Fl = _friction(N * x3, drive_l, Qcl, Qsl, v_stick)
+    dx0 = (u0 - x0) / tauf
+    dx1 = 0.0 if sat else e
+    dx2 = (drive_m - Fm) / Jm
+    dx3 = (drive_l - Fl) / Jl
+    # ComplexActuator.step
+    n_m_old = x2
+    n_l_old = x3
+    x0 += h * dx0
+    x1 += h * dx1
+    n_m = n_m_old + h * dx2
+    n_l = n_l_old + h * dx3
+    if n_m * n_m_old < 0 and abs(n_m_old) >= v_stick:
+        n_m = 0.0
+    if n_l * n_l_old < 0 and abs(N * n_l_old) >= v_stick:
+        n_l = 0.0
+    x2 = n_m
+    x3 = n_l
+    x4 += h * n_m / N
+    x5 += h * n_l
+    return x0, x1, x2, x3, x4, x5
+
+
+@njit(cache=True, nogil=True)
 def run_complex(c, T_over_Tip, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa, ql, n_m_out, s_m_out,
                 n_ref_out, xs):
     """One seed: K samples (``fa``, ``ql`` of shape (K, nsub) on the sub-step grid);
     fills the measured speed and position, the command and the true states (K, 6)."""
-    Kr, taui, imax, kg, dg, N, Kq, bm, Qcm, Qsm, Jm, Qcl, Qsl, Jl, tauf, beta, smax, alpha, \
-        Kp, nmax = (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11],
-                    c[12], c[13], c[14], c[15], c[16], c[17], c[18], c[19])
-    v_stick, k_stop, d_stop = c[20], c[21], c[22]
+    alpha, Kp, nmax = c[17], c[18], c[19]
     K = s_ref.shape[0]
     x0 = x1 = x2 = x3 = x4 = x5 = 0.0
     esum = 0.0
@@ -79,44 +127,56 @@ def run_complex(c, T_over_Tip, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa, ql, n_m_o
         xs[k, 5] = x5
         u0 = n_ref + v_d[k]
         for j in range(nsub):
-            p0 = fa[k, j]
-            p2 = ql[k, j]
-            # ComplexActuator._torques
-            e = x0 - x2
-            i_ref = Kr * (e + x1 / taui) + p0
-            i_m = _clip(i_ref, -imax, imax)
-            sat = (i_ref > imax and e > 0) or (i_ref < -imax and e < 0)
-            d = x4 - x5
-            if d > beta:
-                bl = d - beta
-            elif d < -beta:
-                bl = d + beta
-            else:
-                bl = 0.0
-            Qg = kg * bl + (dg * (x2 / N - x3) if bl != 0.0 else 0.0)
-            over = abs(x5) - smax
-            Qstop = _sign(x5) * (k_stop * over) + d_stop * x3 if over > 0 else 0.0
-            # ComplexActuator.f
-            drive_m = Kq * i_m - bm * x2 - Qg / N
-            drive_l = Qg - p2 - Qstop
-            Fm = _friction(x2, drive_m, Qcm, Qsm, v_stick)
-            Fl = _friction(N * x3, drive_l, Qcl, Qsl, v_stick)
-            dx0 = (u0 - x0) / tauf
-            dx1 = 0.0 if sat else e
-            dx2 = (drive_m - Fm) / Jm
-            dx3 = (drive_l - Fl) / Jl
-            # ComplexActuator.step
-            n_m_old = x2
-            n_l_old = x3
-            x0 += h * dx0
-            x1 += h * dx1
-            n_m = n_m_old + h * dx2
-            n_l = n_l_old + h * dx3
-            if n_m * n_m_old < 0 and abs(n_m_old) >= v_stick:
-                n_m = 0.0
-            if n_l * n_l_old < 0 and abs(N * n_l_old) >= v_stick:
-                n_l = 0.0
-            x2 = n_m
-            x3 = n_l
-            x4 += h * n_m / N
-            x5 += h * n_l
+            x0, x1, x2, x3, x4, x5 = _substep(c, h, x0, x1, x2, x3, x4, x5, u0, fa[k, j],
+                                              ql[k, j])
+
+
+@njit(cache=True, nogil=True)
+def _pw_index(bt, i, t):
+    """Advance the breakpoint index ``i`` of a piecewise-constant signal to time ``t``
+    (a breakpoint at t_b applies from t >= t_b - 1e-12, as :class:`Scenario`'s signals)."""
+    while i + 1 < bt.shape[0] and t >= bt[i + 1] - 1e-12:
+        i += 1
+    return i
+
+
+@njit(cache=True, nogil=True)
+def run_complex_pw(c, T_over_Tip, T, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa_t, fa_v, ql_t, ql_v,
+                   n_m_out, s_m_out, n_ref_out, fa_out, ql_out, xs):
+    """:func:`run_complex` with f_a and Q_l given as piecewise-constant signals (breakpoint
+    times ``*_t``, increasing, and the value from each breakpoint on ``*_v``; 0 before the
+    first) instead of (K, nsub) arrays: long runs need no sub-step grid in memory. The
+    sub-step times are ``k·T + j·h`` as in :func:`actuator_sim.simulate`, so a scenario's
+    steps fall on the same sub-steps. Also fills the true f_a and Q_l at each sample."""
+    alpha, Kp, nmax = c[17], c[18], c[19]
+    K = s_ref.shape[0]
+    x0 = x1 = x2 = x3 = x4 = x5 = 0.0
+    esum = 0.0
+    ia = -1
+    il = -1
+    for k in range(K):
+        s_m = alpha * x4 + f_s[k] + v_s[k]
+        n_m_meas = x2 + v_n[k]
+        e_p = s_ref[k] - s_m
+        esum += e_p
+        n_ref = _clip(Kp * (e_p + T_over_Tip * esum), -nmax, nmax)
+        n_m_out[k] = n_m_meas
+        s_m_out[k] = s_m
+        n_ref_out[k] = n_ref
+        xs[k, 0] = x0
+        xs[k, 1] = x1
+        xs[k, 2] = x2
+        xs[k, 3] = x3
+        xs[k, 4] = x4
+        xs[k, 5] = x5
+        u0 = n_ref + v_d[k]
+        for j in range(nsub):
+            t = k * T + j * h
+            ia = _pw_index(fa_t, ia, t)
+            il = _pw_index(ql_t, il, t)
+            p0 = fa_v[ia] if ia >= 0 else 0.0
+            p2 = ql_v[il] if il >= 0 else 0.0
+            if j == 0:
+                fa_out[k] = p0
+                ql_out[k] = p2
+            x0, x1, x2, x3, x4, x5 = _substep(c, h, x0, x1, x2, x3, x4, x5, u0, p0, p2)
