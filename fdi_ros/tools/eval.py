@@ -21,6 +21,7 @@ import numpy as np
 from ..bagio.actuator_bag import BagError, read_actuator_bag
 from ..detection.detector import DetectorConfigError
 from ..estimation.config import ConfigError
+from ..evaluation import episodes as ep
 from ..evaluation.runner import FAULT_KEYS, format_score, run, score
 from ..paramfile import ParamFileError, bag_path
 from .common import fail, load_estimator, load_rules
@@ -124,6 +125,53 @@ def monte_carlo(a, est, det) -> int:
     return 0
 
 
+def _moves(data) -> list:
+    """Reference move times of a bag's scenario (labels false alarms), [] if unknown."""
+    sc = getattr(data, "scenario", None)
+    if isinstance(sc, dict):
+        return [float(r[0]) for r in sc.get("reference", [])[1:]]
+    if hasattr(sc, "reference"):
+        return [float(r[0]) for r in sc.reference[1:]]
+    return []
+
+
+def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=None):
+    """Read, run and score one bag: (text, JSON record, return code). Errors reading the bag
+    give the message and return code 1 (the other bags are still evaluated)."""
+    from ..bagio.actuator_bag import fault_episodes
+    try:
+        path = bag_path(b)
+        data = read_actuator_bag(path)
+        eps = fault_episodes(data)
+    except (BagError, FileNotFoundError) as e:
+        return f"{PROG}: {b}: {e}", {"error": str(e)}, 1
+    rr = run(data, cfg, rules)
+    windows = data.fault_windows()
+    if any(len(eps.get(f, [])) > 1 for f in FAULT_KEYS):
+        sc = ep.legacy_score(rr.t, rr.active, eps, grace)
+    else:
+        sc = score(rr, windows, grace)
+    es = ep.score_run(rr.t, rr.active, eps, moves=_moves(data), detect_grace=grace,
+                      clear_grace=clear_grace, settle=settle)
+    lines = [format_score(str(b), sc), ep.format_summary(ep.summarize([es]), indent="  episodes: ")]
+    if rr.rejected.any():
+        lines.append(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
+    rec = _json_run(rr, sc, windows)
+    rec["episodes"] = es
+    if plots:
+        from ..evaluation.plots import plot_run
+        os.makedirs(plots, exist_ok=True)
+        for f in plot_run(rr, data, windows, cfg, plots, os.path.basename(str(path).rstrip("/"))):
+            lines.append(f"  plot {f}")
+    return "\n".join(lines), rec, 0
+
+
+def _bag_worker(args):
+    b, est, det, backend, grace, clear_grace, settle, plots = args
+    cfg = _with_backend(load_estimator(est), backend)
+    return evaluate_bag(b, cfg, load_rules(det), grace, clear_grace, settle, plots)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("bags", nargs="*", help="bag directories (or shipped names like set3)")
@@ -131,7 +179,14 @@ def main(argv=None) -> int:
     ap.add_argument("--detector", help="detector YAML (default detector_<preset>)")
     ap.add_argument("--json", help="write results as JSON")
     ap.add_argument("--plots", help="directory for PNG figures")
-    ap.add_argument("--grace", type=float, default=0.05, help="seconds after a fault's end still counted as its window")
+    ap.add_argument("--grace", type=float, default=0.05,
+                    help="seconds after a fault's end still counted as its window (legacy false-alarm "
+                         "samples; episode detection window)")
+    ap.add_argument("--clear-grace", type=float, default=0.2,
+                    help="episode scoring: seconds after a fault's end in which its alarm may still be "
+                         "on without counting as a false alarm (default 0.2, the clear-time target)")
+    ap.add_argument("--settle", type=float, default=0.1,
+                    help="episode scoring: an alarm has cleared once it stays off this long (default 0.1 s)")
     ap.add_argument("--monte-carlo", type=int, default=0, metavar="N")
     ap.add_argument("--set", type=int, default=4, help="data set for --monte-carlo (default 4)")
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
@@ -152,31 +207,34 @@ def main(argv=None) -> int:
         return monte_carlo(a, a.estimator, det)
     if not a.bags:
         return fail(PROG, "give at least one bag (or --monte-carlo N)")
+    for nm in ("grace", "clear_grace", "settle"):
+        v = getattr(a, nm)
+        if not (np.isfinite(v) and v >= 0):
+            return fail(PROG, f"--{nm.replace('_', '-')} must be a non-negative number of seconds, got {v}")
     results, rc = {}, 0
-    for b in a.bags:
-        try:
-            path = bag_path(b)
-            data = read_actuator_bag(path)
-        except (BagError, FileNotFoundError) as e:
-            print(f"{PROG}: {b}: {e}", file=sys.stderr)
-            results[b] = {"error": str(e)}
-            rc = 1
-            continue
-        rr = run(data, cfg, rules)
-        windows = data.fault_windows()
-        sc = score(rr, windows, a.grace)
-        print(format_score(str(b), sc))
-        if rr.rejected.any():
-            print(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
-        results[b] = _json_run(rr, sc, windows)
-        if a.plots:
-            from ..evaluation.plots import plot_run
-            os.makedirs(a.plots, exist_ok=True)
-            for f in plot_run(rr, data, windows, cfg, a.plots, os.path.basename(str(path).rstrip("/"))):
-                print(f"  plot {f}")
+    n_proc = max(1, min(a.jobs or os.cpu_count() or 1, len(a.bags)))
+    if n_proc > 1:
+        from multiprocessing import get_context
+        jobs = [(b, a.estimator, det, a.backend, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags]
+        with get_context("spawn").Pool(n_proc) as pool:
+            outs = list(pool.imap(_bag_worker, jobs))
+    else:
+        outs = (evaluate_bag(b, cfg, rules, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags)
+    for b, (text, rec, code) in zip(a.bags, outs):
+        print(text, file=sys.stderr if code else sys.stdout)
+        results[b] = rec
+        rc = max(rc, code)
+    scored = [r["episodes"] for r in results.values() if "episodes" in r]
+    total = ep.summarize(scored)
+    if len(scored) > 1:
+        print(f"total over {len(scored)} bags (episode scoring, clear grace {a.clear_grace} s):")
+        print(ep.format_summary(total))
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results}, fh, indent=2)
+            json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results,
+                       "episode_summary": total,
+                       "episode_scoring": {"detect_grace": a.grace, "clear_grace": a.clear_grace,
+                                           "settle": a.settle}}, fh, indent=2)
     if a.markdown:
         print(markdown_table(cfg.preset, results))
     return rc
