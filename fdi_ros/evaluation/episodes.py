@@ -189,7 +189,7 @@ def summarize(runs: list, select=None) -> dict:
             "not_cleared": sum(1 for e in det if e["cleared"] is False),
             "false_alarm_samples": int(fa), "fault_free_samples": int(ff),
             "false_alarm_fraction": (fa / ff) if ff else None,
-            "false_alarm_episodes": int(n_fa), "hours": round(hours, 6),
+            "false_alarm_episodes": int(n_fa), "hours": hours,
             "false_alarm_episodes_per_hour": (n_fa / hours) if hours > 0 else None,
             "wrong_isolation_samples": int(sum(r["wrong_isolation_samples"] for r in rs)),
             "false_alarm_causes": dict(sorted(causes.items())),

@@ -96,6 +96,12 @@ def main(argv=None) -> int:
             return fail(prog, f"--first-seed: expected integers like 1000 or 1000,2000, got {a.first_seed!r}")
         if not fams or min(fams) < 1000:
             return fail(prog, f"--first-seed: must be >= 1000 (seeds below are evaluation seeds), got {a.first_seed}")
+        from ..sim.shift import EVALUATION_SEED0
+        last = max(fams) + max(a.seeds, a.variants) - 1
+        if last >= EVALUATION_SEED0:
+            return fail(prog, f"--first-seed: calibration seeds must stay below {EVALUATION_SEED0} (the "
+                              f"continuous-operation evaluation seeds), but {a.first_seed} with --seeds "
+                              f"{a.seeds} / --variants {a.variants} reaches {last}")
         data = calibration_runs(sets, a.seeds, a.variants, fams)
         src = ", ".join(f"seeds {f}..{f + a.seeds - 1}" for f in fams)
         src = f"fault-free sets {sets}, {src}, {a.variants} variants per set and family"
