@@ -161,3 +161,18 @@ def test_bag_round_trip_and_fdi_eval_episodes(tmp_path):
     assert s["hours"] == pytest.approx((20.0 + 3.0) / 3600)
     # the legacy fields of a 3 s data set are unchanged by the episode scoring
     assert d["bags"]["set3"]["faults"]["actuator_current"]["false_alarm_samples"] == 0
+    # several bags on two processes: the same results
+    js2 = tmp_path / "eval2.json"
+    assert fdi_eval.main([str(bag), "set3", "--json", str(js2), "--jobs", "2"]) == 0
+    assert json.loads(js2.read_text()) == d
+
+
+def test_malformed_shift_scenario_is_a_bag_error():
+    from types import SimpleNamespace
+
+    from fdi_ros.bagio.actuator_bag import BagError, fault_episodes
+    d = shift.draw(3, 20000, 20.0).to_dict()
+    d["episodes"][0].pop("onset")
+    data = SimpleNamespace(path="x", scenario=d, truth={}, t=np.zeros(3))
+    with pytest.raises(BagError, match="malformed shift scenario"):
+        fault_episodes(data)

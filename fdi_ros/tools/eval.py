@@ -143,10 +143,10 @@ def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=N
         path = bag_path(b)
         data = read_actuator_bag(path)
         eps = fault_episodes(data)
+        windows = data.fault_windows()
     except (BagError, FileNotFoundError) as e:
         return f"{PROG}: {b}: {e}", {"error": str(e)}, 1
     rr = run(data, cfg, rules)
-    windows = data.fault_windows()
     if any(len(eps.get(f, [])) > 1 for f in FAULT_KEYS):
         sc = ep.legacy_score(rr.t, rr.active, eps, grace)
     else:
