@@ -7,6 +7,8 @@ the plant is advanced by ``nsub`` semi-implicit Euler sub-steps of
 mirrors the NumPy code (same operations, same order, no fastmath), so the result is the
 NumPy simulator's (``test/test_sim_jit.py`` checks it sample by sample). The noises, the
 reference and the fault signals are computed by the caller with NumPy, exactly as before.
+:func:`run_complex_pw` is the same loop (the shared :func:`_substep`) with f_a and Q_l given as
+piecewise-constant signals, for the long continuous-operation runs of :mod:`fdi_ros.sim.shift`.
 """
 from __future__ import annotations
 

@@ -239,7 +239,7 @@ def draw(base_set: int = 3, seed: int = EVALUATION_SEED0, duration: float = 300.
     while t < duration:
         level = ref[-1][1]
         choices = [A * c for c in LEVELS if abs(A * c - level) > 1e-12]
-        ref.append((round(t, 4), float(choices[rng.integers(len(choices))])))
+        ref.append((round(float(t), 4), float(choices[rng.integers(len(choices))])))
         t += rng.uniform(0.5, 3.0)
     moves = np.array([r[0] for r in ref[1:]])
 
@@ -251,8 +251,8 @@ def draw(base_set: int = 3, seed: int = EVALUATION_SEED0, duration: float = 300.
             on = rng.uniform(1.0, duration - d - 0.5)
             if _free(on, on + d, [(e.onset, e.end) for e in loads], 0.5):
                 sign = -1.0 if rng.random() < p_assist else 1.0
-                loads.append(Episode(LOAD, round(on, 4), round(on + d, 4),
-                                     round(sign * rng.uniform(40.0, 110.0), 3)))
+                loads.append(Episode(LOAD, round(float(on), 4), round(float(on + d), 4),
+                                     round(float(sign * rng.uniform(40.0, 110.0)), 3)))
                 break
     loads.sort(key=lambda e: e.onset)
 
@@ -280,7 +280,8 @@ def draw(base_set: int = 3, seed: int = EVALUATION_SEED0, duration: float = 300.
             if on < 2.0 or on + d > duration - 1.0:
                 continue
             if _free(on, on + d, [(e.onset, e.end) for e in faults], 1.0):
-                faults.append(Episode(kind, round(on, 4), round(on + d, 4), round(size, 5), ramp))
+                faults.append(Episode(kind, round(float(on), 4), round(float(on + d), 4),
+                                      round(float(size), 5), float(ramp)))
                 break
     faults.sort(key=lambda e: e.onset)
 
