@@ -16,7 +16,7 @@
 #     re-calibrate (docs/ROTOR.md: the bearing drop is then not detectable within 0.5 s).
 # Q2: theta: (1e-3 m*e)^2 per 1e-4 s of data, i.e. 1.24e-13 per 5e-4 s sample;
 #     kb: 1e-5 per sample (random walk, 0.14 per sqrt(s)).
-estimator:
+/**/estimator:    # applies in every namespace (a bare "estimator:" only in the root)
   ros__parameters:
     preset: rotor
     model: rotor

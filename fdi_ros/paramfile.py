@@ -25,6 +25,8 @@ def load_params(path, node: str) -> dict:
         text = path.read_text()
     except OSError as e:
         raise ParamFileError(f"cannot read parameter file {path}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ParamFileError(f"parameter file {path} is not a text (UTF-8) YAML file") from None
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -34,6 +36,9 @@ def load_params(path, node: str) -> dict:
         raise ParamFileError(f"parameter file {path} is not valid YAML{at}: {what}") from None
     if not isinstance(doc, dict):
         raise ParamFileError(f"parameter file {path}: expected a map of node names")
+    if any(not isinstance(k, str) for k in doc):
+        raise ParamFileError(f"parameter file {path}: section names must be strings, "
+                             f"got {sorted(map(repr, doc))}")
     out: dict = {}
     found = False
     for key in ("/**", "/**/" + node.lstrip("/"), node, "/" + node.lstrip("/")):
@@ -47,7 +52,44 @@ def load_params(path, node: str) -> dict:
     if not found:
         raise ParamFileError(f"parameter file {path} has no section for node {node!r} "
                              f"(sections: {sorted(doc)})")
+    _warn_unknown_sections(path, doc, node)
     return out
+
+
+#: the node names of fdi_ros that read a parameter file section (``fdi_listener``/``fdi_monitor``:
+#: the monitor's own listener node, which reads none but may share a file)
+NODE_NAMES = ("estimator", "detector", "replay", "fdi_listener", "fdi_monitor")
+
+
+def unknown_sections(doc, nodes=NODE_NAMES) -> list:
+    """Section names of a parameter file ``doc`` that name no node of fdi_ros (a misspelt
+    ``estimatr:`` or ``/**/detecter:``): no node reads them, their values are silently
+    unused. ``/**`` (every node) is always known; a section's node is its last path part."""
+    if not isinstance(doc, dict):
+        return []
+    out = []
+    for key in doc:
+        if not isinstance(key, str):
+            continue
+        name = key.rstrip("/").rsplit("/", 1)[-1]
+        if name in ("**", "*") or name in nodes:
+            continue
+        out.append(key)
+    return out
+
+
+_warned: set = set()
+
+
+def _warn_unknown_sections(path, doc, node) -> None:
+    """One stderr line per file with sections no fdi_ros node reads (see unknown_sections)."""
+    bad = unknown_sections(doc, NODE_NAMES + (node.lstrip("/").rsplit("/", 1)[-1],))
+    key = str(Path(path).resolve())
+    if bad and key not in _warned:
+        _warned.add(key)
+        print(f"warning: parameter file {path}: section(s) {bad} name no fdi_ros node "
+              f"({', '.join(NODE_NAMES[:3])}); their values are not used (misspelt?)",
+              file=sys.stderr)
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:

@@ -3,25 +3,26 @@
 Simulates the fault-free twins of the chosen data sets on calibration seeds (from 1000 up,
 apart from the evaluation seeds), optionally also fault-free random variants (other loads
 and references), runs the estimator with alarms disabled and writes
-``config/detector_<preset>.yaml`` (or ``--out``) with C = max statistic × (1 + margin).
-Fault-free bags can be given instead with ``--bags``.
+``detector_<preset>.yaml`` in the working directory (or ``--out``; never the shipped
+``config/`` unless named there) with C = max statistic × (1 + margin). Fault-free bags can
+be given instead with ``--bags``; a bag whose ground truth shows a fault is refused.
 """
 from __future__ import annotations
 
-import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from ..bagio.actuator_bag import BagError, read_actuator_bag
 from ..detection.calibrate import calibrate, detector_yaml, rules_from_template, template_rules
 from ..detection.detector import DetectorConfigError
-from ..paramfile import config_path, load_params
 from ..estimation.config import ConfigError
-from ..paramfile import ParamFileError
+from ..paramfile import ParamFileError, bag_path, config_path, load_params
 from ..sim.actuator_sim import simulate
 from ..sim.scenario import data_set, random_variant
-from .common import fail, load_estimator
+from .common import (ArgParser, check_output_file, check_rules, data_sets, fail, load_estimator,
+                     nonneg_float, nonneg_int, warn, write_text)
 
 
 def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed=1000):
@@ -47,33 +48,44 @@ def calibration_runs(sets, n_seeds: int, n_variants: int, first_seed=1000):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="fdi calibrate", description=__doc__.splitlines()[0])
+    ap = ArgParser(prog="fdi calibrate", description=__doc__.splitlines()[0])
     ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
     ap.add_argument("--template", default="detector_rules",
                     help="detector YAML defining the rules to calibrate (default config/detector_rules.yaml)")
     ap.add_argument("--rule", choices=["threshold", "rebase", "cusum"],
                     help="calibrate one rule for both faults instead of the template")
-    ap.add_argument("--sets", default="1,2,3,4")
-    ap.add_argument("--seeds", type=int, default=10, help="calibration noise seeds per set")
-    ap.add_argument("--variants", type=int, default=40,
+    ap.add_argument("--sets", type=data_sets, default="1,2,3,4", help="data sets 1-4, e.g. 3,4")
+    ap.add_argument("--seeds", type=nonneg_int, default=10, help="calibration noise seeds per set")
+    ap.add_argument("--variants", type=nonneg_int, default=40,
                     help="fault-free random variants per set and seed family (default 40)")
     ap.add_argument("--first-seed", default="1000,2000",
                     help="first calibration seed, or several comma-separated seed families "
                          "(each >= 1000; evaluation uses 0 up; default 1000,2000)")
-    ap.add_argument("--margin", type=float, default=0.1, help="C = max × (1 + margin)")
-    ap.add_argument("--nis-gate", type=float, default=40.0)
-    ap.add_argument("--tau", type=float, default=0.0, help="rebase: baseline time constant [s]")
+    ap.add_argument("--margin", type=nonneg_float, default=0.1, help="C = max × (1 + margin), margin >= 0")
+    ap.add_argument("--nis-gate", type=nonneg_float, default=None,
+                    help="--rule rebase: NIS gate (default 40)")
+    ap.add_argument("--tau", type=nonneg_float, default=None,
+                    help="--rule rebase: baseline time constant [s] (default 0)")
     ap.add_argument("--bags", nargs="*", help="calibrate on these fault-free bags instead")
-    ap.add_argument("--out", help="output YAML (default config/detector_<preset>.yaml)")
+    ap.add_argument("--out", help="output YAML (default detector_<preset>.yaml in the working "
+                                  "directory; an existing one is not replaced without --out)")
     a = ap.parse_args(argv)
     prog = "fdi calibrate"
     try:
         cfg = load_estimator(a.estimator)
     except (ConfigError, ParamFileError, FileNotFoundError) as e:
         return fail(prog, str(e))
+    if a.rule != "rebase":
+        for opt, v in (("--nis-gate", a.nis_gate), ("--tau", a.tau)):
+            if v is not None:
+                warn(prog, f"{opt} is ignored: it applies only with --rule rebase")
     if a.rule:
-        settings = {"nis_gate": a.nis_gate, "tau": a.tau} if a.rule == "rebase" else {}
-        rules = template_rules(a.rule, settings)
+        settings = ({"nis_gate": 40.0 if a.nis_gate is None else a.nis_gate,
+                     "tau": 0.0 if a.tau is None else a.tau} if a.rule == "rebase" else {})
+        try:
+            rules = template_rules(a.rule, settings)
+        except DetectorConfigError as e:
+            return fail(prog, str(e))
         node = {}
     else:
         try:
@@ -82,20 +94,45 @@ def main(argv=None) -> int:
         except (ParamFileError, FileNotFoundError, DetectorConfigError) as e:
             return fail(prog, str(e))
         node = {k: tpl[k] for k in ("hardware_id", "stale_timeout") if k in tpl}
+    err = check_rules(cfg, rules)
+    if err:
+        return fail(prog, err)
+    if a.out:
+        out = a.out
+    else:   # never the shipped config/ by default: the working directory, not overwritten
+        out = f"detector_{cfg.preset}.yaml"
+        if Path(out).exists():
+            return fail(prog, f"{out} exists in the working directory; give --out to choose "
+                              f"the file (it is then replaced)")
+    err = check_output_file(out)
+    if err:
+        return fail(prog, f"--out: {err}")
     if a.bags:
-        try:
-            data = [read_actuator_bag(b) for b in a.bags]
-        except BagError as e:
-            return fail(prog, str(e))
+        data = []
+        for b in a.bags:
+            try:
+                d = read_actuator_bag(bag_path(b))
+            except (BagError, FileNotFoundError) as e:
+                return fail(prog, f"{b}: {e}")
+            faults = {f: w for f, w in d.fault_windows().items() if w is not None}
+            if faults:
+                return fail(prog, f"{b}: its ground truth shows faults "
+                                  f"({', '.join(f'{f} {w[0]:.2f}-{w[1]:.2f} s' for f, w in faults.items())}); "
+                                  f"calibrate on fault-free bags only (e.g. the *_nofault twins)")
+            if not (d.truth or d.scenario):
+                warn(prog, f"{b}: no ground truth in the bag; assumed fault-free")
+            data.append(d)
         src = f"bags {a.bags}"
     else:
-        sets = [int(s) for s in a.sets.split(",")]
+        sets = a.sets
         try:
             fams = [int(v) for v in str(a.first_seed).split(",") if v.strip()]
         except ValueError:
             return fail(prog, f"--first-seed: expected integers like 1000 or 1000,2000, got {a.first_seed!r}")
         if not fams or min(fams) < 1000:
             return fail(prog, f"--first-seed: must be >= 1000 (seeds below are evaluation seeds), got {a.first_seed}")
+        if a.seeds + a.variants == 0:
+            return fail(prog, "--seeds and --variants are both 0: no calibration runs")
         from ..sim.shift import EVALUATION_SEED0
         last = max(fams) + max(a.seeds, a.variants) - 1
         if last >= EVALUATION_SEED0:
@@ -111,13 +148,13 @@ def main(argv=None) -> int:
     bar.close()
     for note in info.get("notes", []):
         print(f"note: {note}")
-    out = a.out or f"config/detector_{cfg.preset}.yaml"
     text = detector_yaml(cal, **node, provenance={
         "estimator": cfg.preset, "rules": a.rule or a.template, "runs": f"{len(data)} ({src})",
         "margin": a.margin, "max statistic": {k: round(v, 4) for k, v in info["max_statistic"].items()},
         "worst run": info["worst_run"]})
-    with open(out, "w") as f:
-        f.write(text)
+    err = write_text(out, text)
+    if err:
+        return fail(prog, err)
     for r in cal:
         level = f"h = {r.h:.4g}" if r.rule == "cusum" else f"C = {r.C:.4g}"
         print(f"{r.fault}: rule {r.rule}, {level} (max fault-free statistic "

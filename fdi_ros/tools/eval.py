@@ -11,7 +11,6 @@ the others are still evaluated (exit code 1 then).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -24,7 +23,8 @@ from ..estimation.config import ConfigError
 from ..evaluation import episodes as ep
 from ..evaluation.runner import FAULT_KEYS, format_score, run, score
 from ..paramfile import ParamFileError, bag_path
-from .common import fail, load_estimator, load_rules
+from .common import (ArgParser, check_output_file, check_rules, data_set, fail, load_estimator,
+                     load_rules, make_output_dir, nonneg_float, nonneg_int, warn, write_text)
 
 PROG = "fdi eval"
 
@@ -120,8 +120,9 @@ def monte_carlo(a, est, det) -> int:
         "present", "first_detection", "delay", "alarms", "false_alarm_samples",
         "wrong_isolation_samples")} for f in FAULT_KEYS}} for r in results]
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(summary, fh, indent=2)
+        err = write_text(a.json, json.dumps(summary, indent=2))
+        if err:
+            return fail(PROG, err)
     return 0
 
 
@@ -147,6 +148,10 @@ def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=N
     except (BagError, FileNotFoundError) as e:
         return f"{PROG}: {b}: {e}", {"error": str(e)}, 1
     rr = run(data, cfg, rules)
+    if not (data.truth or data.scenario):
+        # no ground truth: every alarm would count as a false alarm; report alarms only
+        text, rec = _alarms_only(str(b), rr)
+        return text, rec, 0
     if any(len(eps.get(f, [])) > 1 for f in FAULT_KEYS):
         sc = ep.legacy_score(rr.t, rr.active, eps, grace)
     else:
@@ -173,25 +178,26 @@ def _bag_worker(args):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = ArgParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("bags", nargs="*", help="bag directories (or shipped names like set3)")
     ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
     ap.add_argument("--detector", help="detector YAML (default detector_<preset>)")
     ap.add_argument("--json", help="write results as JSON")
     ap.add_argument("--plots", help="directory for PNG figures")
-    ap.add_argument("--grace", type=float, default=0.05,
+    ap.add_argument("--grace", type=nonneg_float, default=0.05,
                     help="seconds after a fault's end still counted as its window (legacy false-alarm "
-                         "samples; episode detection window)")
-    ap.add_argument("--clear-grace", type=float, default=0.2,
+                         "samples; episode detection window; >= 0)")
+    ap.add_argument("--clear-grace", type=nonneg_float, default=0.2,
                     help="episode scoring: seconds after a fault's end in which its alarm may still be "
                          "on without counting as a false alarm (default 0.2, the clear-time target)")
-    ap.add_argument("--settle", type=float, default=0.1,
+    ap.add_argument("--settle", type=nonneg_float, default=0.1,
                     help="episode scoring: an alarm has cleared once it stays off this long (default 0.1 s)")
-    ap.add_argument("--monte-carlo", type=int, default=0, metavar="N")
-    ap.add_argument("--set", type=int, default=4, help="data set for --monte-carlo (default 4)")
+    ap.add_argument("--monte-carlo", type=nonneg_int, default=0, metavar="N",
+                    help="simulate N noise seeds of --set (0: evaluate the bags given)")
+    ap.add_argument("--set", type=data_set, default=4, help="data set 1-4 for --monte-carlo (default 4)")
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=0)
+    ap.add_argument("--first-seed", type=nonneg_int, default=0)
+    ap.add_argument("--jobs", type=nonneg_int, default=0, help="processes (default 0: one per core)")
     ap.add_argument("--markdown", action="store_true", help="also print a Markdown results table")
     ap.add_argument("--backend", choices=("numpy", "numba", "auto"),
                     help="EKF backend (default: the preset's; numba = compiled fast path, "
@@ -203,6 +209,13 @@ def main(argv=None) -> int:
         rules = load_rules(det)
     except (ConfigError, ParamFileError, DetectorConfigError, FileNotFoundError) as e:
         return fail(PROG, str(e))
+    err = check_rules(cfg, rules)
+    if err:
+        return fail(PROG, err)
+    # output paths are checked before the (possibly long) run, so its result is not lost
+    err = (a.json and check_output_file(a.json)) or (a.plots and make_output_dir(a.plots))
+    if err:
+        return fail(PROG, err)
     if a.monte_carlo:
         return monte_carlo(a, a.estimator, det)
     if not a.bags:
@@ -224,20 +237,40 @@ def main(argv=None) -> int:
         print(text, file=sys.stderr if code else sys.stdout)
         results[b] = rec
         rc = max(rc, code)
+        if rec.get("scored") is False:
+            warn(PROG, f"{b}: no ground truth in the bag (/actuator/ground_truth, /actuator/scenario): "
+                       f"alarms only, detection and false alarms cannot be scored")
     scored = [r["episodes"] for r in results.values() if "episodes" in r]
     total = ep.summarize(scored)
     if len(scored) > 1:
         print(f"total over {len(scored)} bags (episode scoring, clear grace {a.clear_grace} s):")
         print(ep.format_summary(total))
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results,
-                       "episode_summary": total,
-                       "episode_scoring": {"detect_grace": a.grace, "clear_grace": a.clear_grace,
-                                           "settle": a.settle}}, fh, indent=2)
+        err = write_text(a.json, json.dumps(
+            {"estimator": cfg.preset, "detector": str(det), "bags": results,
+             "episode_summary": total,
+             "episode_scoring": {"detect_grace": a.grace, "clear_grace": a.clear_grace,
+                                 "settle": a.settle}}, indent=2))
+        if err:
+            return fail(PROG, err)
     if a.markdown:
         print(markdown_table(cfg.preset, results))
     return rc
+
+
+def _alarms_only(name: str, rr):
+    """A bag without ground truth (no ``/actuator/ground_truth`` or ``/actuator/scenario``):
+    (text, JSON record) with its alarm intervals and no detection or false-alarm figures."""
+    from ..evaluation.runner import intervals
+
+    rec = {"scored": False, "samples": int(len(rr.t)), "rejected_samples": int(rr.rejected.sum()),
+           "faults": {}}
+    lines = [f"{name}: (no ground truth: alarms only, not scored)"]
+    for f, act in rr.active.items():
+        al = intervals(rr.t, act)
+        rec["faults"][f] = {"alarms": al}
+        lines.append(f"  {f:<17} alarms {', '.join(f'{x:.2f}–{y:.2f}' for x, y in al) or 'none'}")
+    return "\n".join(lines), rec
 
 
 def markdown_table(preset: str, results: dict) -> str:
@@ -247,6 +280,9 @@ def markdown_table(preset: str, results: dict) -> str:
     for b, r in results.items():
         if "error" in r:
             rows.append(f"| {b} | error: {r['error']} | | | | | |")
+            continue
+        if not r.get("scored", True):
+            rows.append(f"| {b} | no ground truth: not scored | | | | | |")
             continue
         cells = [str(b)]
         for f in FAULT_KEYS:

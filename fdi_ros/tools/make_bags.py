@@ -11,7 +11,6 @@ episode's ground truth in the bag, on evaluation seeds (20000 up) or, with
 """
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 from ..bagio.actuator_bag import write_sim_bag
 from ..sim.actuator_sim import simulate
 from ..sim.scenario import data_set, random_variant
+from .common import ArgParser, data_sets, fail, make_output_dir, nonneg_int, positive_int
 
 
 def scenarios(sets, seeds, variants: bool, fault_free: bool, first_seed: int = 0):
@@ -106,11 +106,11 @@ def write_shift(a, sets, out: Path) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="fdi make-bags", description=__doc__.splitlines()[0])
+    ap = ArgParser(prog="fdi make-bags", description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bags", help="output directory (default: bags)")
-    ap.add_argument("--sets", default="1,2,3,4", help="data sets, e.g. 3,4")
-    ap.add_argument("--seeds", type=int, default=1, help="noise seeds per set (default 1)")
-    ap.add_argument("--first-seed", type=int, default=None,
+    ap.add_argument("--sets", type=data_sets, default="1,2,3,4", help="data sets 1-4, e.g. 3,4")
+    ap.add_argument("--seeds", type=positive_int, default=1, help="noise seeds per set (>= 1, default 1)")
+    ap.add_argument("--first-seed", type=nonneg_int, default=None,
                     help="first seed (default 0; --shift: 20000, or 10000 with --purpose calibration)")
     ap.add_argument("--variants", action="store_true", help="randomise faults, load, reference")
     ap.add_argument("--no-fault-free", action="store_true", help="skip the fault-free twins")
@@ -130,29 +130,23 @@ def main(argv=None) -> int:
                     help="--shift: fraction of loads that assist (Q_l < 0); default 0 (main), 0.5 (same_sign)")
     ap.add_argument("--purpose", choices=["evaluation", "calibration"], default="evaluation",
                     help="--shift: seed range, evaluation 20000 up (default) or calibration 10000-19999")
-    ap.add_argument("--jobs", type=int, default=0, help="--shift: processes (default all cores)")
+    ap.add_argument("--jobs", type=nonneg_int, default=0, help="--shift: processes (default all cores)")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--force", action="store_true", help="replace existing bags")
     a = ap.parse_args(argv)
-    try:
-        sets = [int(s) for s in a.sets.split(",")]
-    except ValueError:
-        print(f"fdi make-bags: --sets must be comma-separated integers, got {a.sets!r}", file=sys.stderr)
-        return 2
+    sets = a.sets
     out = Path(a.out)
+    err = make_output_dir(out)
+    if err:
+        return fail("fdi make-bags", f"--out: {err}")
     if a.shift:
         if a.variants or a.hard_cases:
             print("fdi make-bags: --shift cannot be combined with --variants or --hard-cases "
                   "(use --family same_sign for the same-sign cases)", file=sys.stderr)
             return 2
-        if a.seeds < 1:
-            print(f"fdi make-bags: --seeds must be >= 1, got {a.seeds}", file=sys.stderr)
-            return 2
-        out.mkdir(parents=True, exist_ok=True)
         return write_shift(a, sets, out)
     if a.first_seed is None:
         a.first_seed = 0
-    out.mkdir(parents=True, exist_ok=True)
     if a.hard_cases:
         scs = hard_cases(sets, a.seeds, a.first_seed)
     else:
@@ -170,7 +164,10 @@ def main(argv=None) -> int:
                     print(f"fdi make-bags: {path} exists (use --force to replace)", file=sys.stderr)
                     return 1
                 shutil.rmtree(path)
-            write_sim_bag(path, sim, storage=a.storage)
+            try:
+                write_sim_bag(path, sim, storage=a.storage)
+            except OSError as e:
+                return fail("fdi make-bags", f"cannot write {path}: {e.strerror or e}")
             n += 1
             print(f"wrote {path}  ({len(sim.t)} samples, model {sim.scenario.model})")
     print(f"{n} bags in {out}")

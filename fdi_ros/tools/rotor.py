@@ -6,7 +6,8 @@ modes; ``fdi rotor study [--json FILE] [--reduction guyan] [--no-ukf]`` runs the
 and prints its tables; ``fdi rotor make-bags [--out DIR] [--decimate 5]`` simulates the
 measured rotor, the unbalance change and the bearing stiffness drop and writes them as
 MCAP bags ``rotor_*`` (interface in ``docs/ROTOR.md``); ``fdi rotor calibrate [--bags B …]
-[--margin 1.0] [--noise 1e-7] [--seeds 1000 …] [--out config/rotor_detector.yaml]`` calibrates
+[--margin 1.0] [--noise 1e-7] [--seeds 1000 …] [--out rotor_detector.yaml]`` (default: the
+working directory, never the shipped ``config/``) calibrates
 the rotor detector (unbalance: vector rule on θ_c, θ_s; bearing: vector rule on the bearing
 stiffness parameters kb_n2, kb_n10) on fault-free rotor bags, noise-free and with probe noise
 added per seed, and checks it on the shipped bags (with noise, seed 0). Also ``python -m fdi_ros.tools.rotor``.
@@ -83,10 +84,10 @@ def _calibrate(argv) -> int:
                                            calibrate_rotor, rotor_detector_yaml, run_rotor, summary,
                                            with_noise)
     from ..paramfile import ParamFileError, bag_path
-    from .common import fail, load_estimator
+    from .common import ArgParser, check_output_file, fail, load_estimator, write_text
 
     prog = "fdi rotor calibrate"
-    ap = argparse.ArgumentParser(prog=prog, description="calibrate the rotor detector on fault-free bags")
+    ap = ArgParser(prog=prog, description="calibrate the rotor detector on fault-free bags")
     ap.add_argument("--estimator", default="rotor", help="estimator preset or YAML (default rotor)")
     ap.add_argument("--bags", nargs="+", default=["rotor_measured"], help="fault-free rotor bags")
     ap.add_argument("--margin", type=float, default=1.0, help="C = max x (1 + margin), default 1.0")
@@ -99,10 +100,19 @@ def _calibrate(argv) -> int:
                     help="noise seeds (default 1000-1004; the tests use seeds from 0)")
     ap.add_argument("--check-noise", type=float, default=None,
                     help="probe noise added to the --check bags (default: --noise), seed 0")
-    ap.add_argument("--out", default="config/rotor_detector.yaml")
+    ap.add_argument("--out", help="output YAML (default rotor_detector.yaml in the working "
+                                  "directory; an existing one is not replaced without --out)")
     a = ap.parse_args(argv)
-    if not a.margin >= 0 or not a.noise >= 0:
-        ap.error("--margin and --noise must be >= 0")
+    if not (a.margin >= 0 and a.noise >= 0) or a.margin == float("inf") or a.noise == float("inf"):
+        ap.error("--margin and --noise must be finite numbers >= 0")
+    if a.out is None:
+        a.out = "rotor_detector.yaml"
+        if Path(a.out).exists():
+            return fail(prog, f"{a.out} exists in the working directory; give --out to choose "
+                              f"the file (it is then replaced)")
+    err = check_output_file(a.out)
+    if err:
+        return fail(prog, f"--out: {err}")
     try:
         cfg = load_estimator(a.estimator)
         clean = [read_rotor_bag(_bag(b, bag_path)) for b in a.bags]
@@ -119,7 +129,9 @@ def _calibrate(argv) -> int:
         "max alarmable statistic": {f: float(f"{v:.4g}") for f, (v, _) in worst.items()},
         "where": {f: w for f, (_, w) in worst.items()},
         "floors": "vector rule C >= 5 (the seed's C); nis rule none"})
-    Path(a.out).write_text(text)
+    err = write_text(a.out, text)
+    if err:
+        return fail(prog, err)
     for f in params["faults"]:
         print(f"{f}: rule {params[f]['rule']}, C = {params[f]['C']:.4g} "
               f"(max fault-free statistic {worst[f][0]:.4g})")
