@@ -119,8 +119,13 @@ def _find(sub: str, name: str) -> Path:
         for cand in (base / sub / name, base / sub / (name + ".yaml")):
             if cand.exists():
                 return cand
+    avail = sorted({c.name[:-5] if c.name.endswith(".yaml") else c.name
+                    for base in _share_dirs() if (base / sub).is_dir()
+                    for c in (base / sub).iterdir()
+                    if (c.suffix == ".yaml") == (sub == "config") and not c.name.endswith(".md")})
     raise FileNotFoundError(f"no {sub[:-1] if sub.endswith('s') else sub} named {name!r} "
-                            f"(looked in {', '.join(str(b / sub) for b in _share_dirs())})")
+                            f"(available: {', '.join(avail) or 'none'}; looked in "
+                            f"{', '.join(str(b / sub) for b in _share_dirs())})")
 
 
 def config_path(name: str) -> Path:

@@ -136,6 +136,7 @@ class EKFConfig:
         plant = d.get("plant") or {}
         if not isinstance(plant, dict):
             raise ConfigError(f"plant: expected a map of physical parameters, got {plant!r}")
+        _check_plant_signs(model_kind, plant)
         try:
             model = build_model(model_kind, plant)
         except (ValueError, TypeError) as e:
@@ -235,6 +236,23 @@ class EKFConfig:
             max_gap=float(mg),
             backend=str(backend),
         )
+
+
+#: actuator plant parameters (models.actuator.ActuatorParams) that are divisors, gains, time
+#: constants or limits: 0 or a negative value divides by zero or turns a sign around (α = 0:
+#: the estimator divides the position by α; α < 0 inverts the sensor), so they must be > 0
+_ACTUATOR_POSITIVE = ("T", "alpha", "N", "Kq", "Jm", "Jl", "Kr", "taui", "Tip", "imax", "nmax",
+                      "tauf", "kg", "vsmooth")
+
+
+def _check_plant_signs(model_kind: str, plant: dict) -> None:
+    """Refuse an actuator ``plant.<name>`` of _ACTUATOR_POSITIVE that is not > 0."""
+    if model_kind not in ("linear", "soft", "complex"):
+        return
+    for k in _ACTUATOR_POSITIVE:
+        v = plant.get(k)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and not v > 0:
+            raise ConfigError(f"plant.{k}: must be > 0, got {v!r}")
 
 
 def _unflatten(d: dict) -> dict:

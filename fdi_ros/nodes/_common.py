@@ -60,6 +60,10 @@ def run_node(prog: str, args, build, spin=True) -> int:
         except ValueError as e:  # rclpy refuses some parameter values while declaring them
             print(f"{prog}: error: {_one_line(e)}", file=sys.stderr)
             return 2
+        except ModuleNotFoundError as e:  # a missing runtime dependency
+            print(f"{prog}: error: the Python package {(e.name or str(e)).split('.')[0]!r} "
+                  f"is not installed", file=sys.stderr)
+            return 2
         if not spin:
             return int(node.run() or 0)
         nodes = list(node) if isinstance(node, (list, tuple)) else [node]
@@ -375,7 +379,29 @@ def declare(node, name: str, default):
 
     if not node.has_parameter(name):
         node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-    return param_value(node, name, default)
+    v = param_value(node, name, default)
+    if name.endswith("_topic") or name.endswith("_topics"):
+        for t in (v if isinstance(v, (list, tuple)) else [v]):
+            check_topic_name(node, name, t)
+    return v
+
+
+def check_topic_name(node, param: str, topic) -> None:
+    """Refuse a topic parameter rcl cannot expand (``bad topic!``) with a
+    :class:`StartupError` naming the parameter, instead of rclpy's traceback when the
+    subscription or publisher is created. Empty strings (``pace_topic``: off) pass."""
+    if not isinstance(topic, str) or not topic:
+        return
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    try:
+        validate_full_topic_name(expand_topic_name(topic, node.get_name(), node.get_namespace()))
+    except Exception as e:  # ValueError (expansion) or InvalidTopicNameException
+        text = str(e).splitlines()[0] if str(e) else type(e).__name__
+        reason = text.split(" is invalid: ", 1)[-1].split(", at ", 1)[0]
+        reason = reason.replace("Invalid topic name: ", "").rstrip(":")
+        raise StartupError(f"parameter '{param}': invalid topic name {topic!r}: {reason}") from None
 
 
 def param_value(node, name: str, default=None):
@@ -410,10 +436,9 @@ def all_params(node, exclude=()) -> dict:
 
 def warn_unapplied_sections(node, argv) -> None:
     """rcl applies a ``estimator:`` section only to a node in the root namespace; in a
-    namespace it silently ignores it. Warn so the user writes ``/**/estimator:``."""
+    namespace it silently ignores it. Warn so the user writes ``/**/estimator:``. Also warn
+    about sections that name no fdi_ros node at all (misspelt: silently ignored too)."""
     ns = node.get_namespace()
-    if ns in ("", "/"):
-        return
     files = []
     argv = list(argv or [])
     for i, a in enumerate(argv):
@@ -423,6 +448,15 @@ def warn_unapplied_sections(node, argv) -> None:
         try:
             doc = yaml.safe_load(Path(f).read_text())
         except Exception:
+            continue
+        from ..paramfile import NODE_NAMES, unknown_sections
+
+        bad = unknown_sections(doc, NODE_NAMES + (node.get_name(),))
+        if bad:   # a misspelt section (estimatr:) is silently ignored by rcl
+            node.get_logger().warning(
+                f"parameter file {f}: section(s) {bad} name no fdi_ros node "
+                f"({', '.join(NODE_NAMES[:3])}); their values are not used (misspelt?)")
+        if ns in ("", "/"):
             continue
         if isinstance(doc, dict) and node.get_name() in doc:
             node.get_logger().warning(

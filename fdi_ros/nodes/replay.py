@@ -58,7 +58,11 @@ def _msg_class(msgtype: str):
 
 
 def _open_bag(path: Path):
-    from rosbags.highlevel import AnyReader
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError:
+        raise StartupError("the Python package 'rosbags' is not installed; replay reads bags "
+                           "with it (pip install rosbags)") from None
 
     if not str(path):
         raise StartupError("parameter 'bag' is empty: give a bag directory or file, "
@@ -71,6 +75,87 @@ def _open_bag(path: Path):
     except Exception as e:  # rosbags raises many unrelated types for corrupt input
         raise StartupError(f"cannot open bag {path}: {' '.join(str(e).split()) or type(e).__name__}") from None
     return reader
+
+
+def _storage_counts(path: Path):
+    """Messages per topic as the bag's storage files hold them (MCAP: its summary or a scan
+    with the ``mcap`` reader; sqlite3: a query), independent of ``metadata.yaml``; None when
+    they cannot be read this way (compressed, another storage, a file without metadata)."""
+    import yaml
+
+    meta = path / "metadata.yaml"
+    if not path.is_dir() or not meta.exists():
+        return None
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        if info.get("compression_mode") or info.get("compression_format"):
+            return None
+        files = [path / Path(f).name for f in info["relative_file_paths"]]
+        storage = info["storage_identifier"]
+    except Exception:
+        return None
+    counts: dict = {}
+    try:
+        for f in files:
+            if storage == "mcap":
+                from mcap.reader import make_reader
+
+                with open(f, "rb") as fh:
+                    reader = make_reader(fh)
+                    summary = reader.get_summary()
+                    if summary is not None and summary.statistics is not None:
+                        for cid, n in summary.statistics.channel_message_counts.items():
+                            t = summary.channels[cid].topic
+                            counts[t] = counts.get(t, 0) + n
+                    else:
+                        for _schema, channel, _msg in reader.iter_messages():
+                            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            elif storage == "sqlite3":
+                import sqlite3
+
+                con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+                try:
+                    for t, n in con.execute("SELECT topics.name, COUNT(messages.id) FROM topics "
+                                            "LEFT JOIN messages ON messages.topic_id = topics.id "
+                                            "GROUP BY topics.name"):
+                        counts[t] = counts.get(t, 0) + int(n)
+                finally:
+                    con.close()
+            else:
+                return None
+    except ImportError:
+        return None
+    except Exception as e:
+        raise StartupError(f"bag {path}: cannot read its storage file(s): "
+                           f"{' '.join(str(e).split()) or type(e).__name__}") from None
+    return counts
+
+
+def check_bag_contents(path: Path, reader) -> None:
+    """Refuse a bag whose ``metadata.yaml`` does not describe its storage: a topic listed with
+    another message count, a topic in the storage that the metadata omits or renames (rosbags
+    reads only the topics the metadata lists, so its messages would silently not be
+    replayed), or a listed topic with no messages there. Without storage counts (see
+    :func:`_storage_counts`) the messages rosbags yields are counted instead."""
+    listed: dict = {}
+    for c in reader.connections:
+        listed[c.topic] = listed.get(c.topic, 0) + int(c.msgcount)
+    stored = _storage_counts(path)
+    if stored is None:
+        stored = {}
+        try:
+            for c, _t, _raw in reader.messages():
+                stored[c.topic] = stored.get(c.topic, 0) + 1
+        except Exception as e:
+            raise StartupError(f"bag {path} is corrupt or truncated: "
+                               f"{' '.join(str(e).split()) or type(e).__name__}") from None
+    bad = [f"{t}: metadata {listed.get(t, 'does not list it')}, storage {stored.get(t, 0)}"
+           for t in sorted(set(listed) | set(stored)) if listed.get(t) != stored.get(t, 0)
+           and not (t not in listed and stored.get(t, 0) == 0)]
+    if bad:
+        raise StartupError(f"bag {path}: metadata.yaml does not match the storage "
+                           f"(message counts {'; '.join(bad)}); re-index the bag "
+                           f"(ros2 bag reindex) or fix metadata.yaml")
 
 
 class Replay:
@@ -114,6 +199,11 @@ class Replay:
             pass
         self.bag = Path(bag)
         self.reader = _open_bag(self.bag)
+        try:
+            check_bag_contents(self.bag, self.reader)
+        except StartupError:
+            self.reader.close()
+            raise
         qos = QoSProfile(depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         self.conns = []
