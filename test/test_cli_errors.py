@@ -35,8 +35,12 @@ def _cli(capsys, argv):
     return rc, out.out, out.err
 
 
+#: the start-up notice of a cold numba cache (fdi_ros.slowstart), not part of an error
+_NOTICE = ("numba is compiling the EKF kernels", ": still compiling (", ": ready after ")
+
+
 def _one_line_error(rc, err, needle, code=2):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = [ln for ln in err.splitlines() if ln.strip() and not any(n in ln for n in _NOTICE)]
     assert rc == code, (rc, err)
     assert "Traceback" not in err, err
     assert len(lines) == 1, err

@@ -53,7 +53,10 @@ def run_node(prog: str, args, build, spin=True) -> int:
     node = None
     try:
         try:
-            node = build()
+            from ..slowstart import compile_notice
+
+            with compile_notice(prog):   # a cold numba cache: say so within 2 s
+                node = build()
         except StartupError as e:
             print(f"{e.prog or prog}: error: {e}", file=sys.stderr)
             return 2

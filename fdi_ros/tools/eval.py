@@ -82,9 +82,12 @@ def monte_carlo(a, est, det) -> int:
     import time
     t0 = time.perf_counter()
     jobs_n = a.jobs or os.cpu_count()
-    with get_context("spawn").Pool(jobs_n) as pool:
+    from ..slowstart import compile_notice
+
+    with get_context("spawn").Pool(jobs_n) as pool, compile_notice(PROG) as started:
         with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
             for r in pool.imap(_mc_worker, jobs):
+                started()
                 results.extend(r)
                 bar.update(len(r))
     wall = time.perf_counter() - t0
@@ -147,7 +150,10 @@ def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=N
         windows = data.fault_windows()
     except (BagError, FileNotFoundError) as e:
         return f"{PROG}: {b}: {e}", {"error": str(e)}, 1
-    rr = run(data, cfg, rules)
+    from ..slowstart import compile_notice
+
+    with compile_notice(PROG):   # a cold numba cache: say so within 2 s
+        rr = run(data, cfg, rules)
     if not (data.truth or data.scenario):
         # no ground truth: every alarm would count as a false alarm; report alarms only
         text, rec = _alarms_only(str(b), rr)
