@@ -283,3 +283,50 @@ def test_node_warns_about_misspelt_section(ros_env, tmp_path):
         out = proc.output()
     assert "section(s) ['/**/estimatr'] name no fdi_ros node" in out, out
     assert "Traceback" not in out
+
+
+# ----------------------------------------------------------------------------- MCAP export
+def test_eval_mcap_export_reads_back(tmp_path, capsys):
+    """``fdi eval --mcap``: ros2 profile, ros2msg schemas, CDR; every accepted sample's
+    estimate (means, σ, NIS) and detector levels read back equal to the offline run."""
+    import numpy as np
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from fdi_ros.bagio.actuator_bag import read_actuator_bag
+    from fdi_ros.evaluation.runner import run
+    from fdi_ros.tools.common import load_estimator, load_rules
+
+    out = tmp_path / "run.mcap"
+    rc, stdout, err = _cli(capsys, ["eval", "set3", "--mcap", str(out)])
+    assert rc == 0 and f"wrote {out}" in stdout, err
+    data = read_actuator_bag(ROOT / "bags/set3")
+    rr = run(data, load_estimator("ekf_nl"), load_rules("detector_ekf_nl"))
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    est, diag = [], []
+    with open(out, "rb") as fh:
+        r = make_reader(fh)
+        assert r.get_header().profile == "ros2"
+        for schema, channel, m in r.iter_messages():
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            msg = ts.deserialize_cdr(m.data, schema.name)
+            (est if channel.topic == "/fdi/estimate" else diag).append((m.log_time, msg))
+    keep = ~rr.rejected
+    assert len(est) == len(diag) == int(keep.sum()) == 300
+    stamps = data.t0_ns + np.round(rr.t[keep] * 1e9).astype(np.int64)
+    assert [t for t, _ in est] == stamps.tolist()
+    assert list(est[0][1].name) == list(rr.names)
+    np.testing.assert_array_equal(np.array([m.position for _, m in est]), rr.z[keep])
+    np.testing.assert_array_equal(np.array([m.velocity for _, m in est]), rr.sigma[keep])
+    np.testing.assert_array_equal(np.array([m.effort[0] for _, m in est]), rr.nis[keep])
+    for f, label in (("actuator_current", "actuator current"), ("position_sensor", "position sensor")):
+        lv = [[s.level for s in m.status if s.name == f"detector: {label}"][0] for _, m in diag]
+        assert lv == rr.level[f][keep].tolist()
+        assert max(lv) == 2            # the set 3 faults are in the file as ERROR
+
+
+def test_eval_mcap_needs_one_bag_and_a_writable_path(tmp_path, afile, capsys):
+    rc, _, err = _cli(capsys, ["eval", "set3", "set4", "--mcap", str(tmp_path / "x.mcap")])
+    _one_line_error(rc, err, "--mcap writes the run of one bag")
+    rc, _, err = _cli(capsys, ["eval", "set3", "--mcap", str(afile / "x.mcap")])
+    _one_line_error(rc, err, "cannot write")

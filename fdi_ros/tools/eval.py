@@ -139,9 +139,10 @@ def _moves(data) -> list:
     return []
 
 
-def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=None):
+def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=None, mcap=None):
     """Read, run and score one bag: (text, JSON record, return code). Errors reading the bag
-    give the message and return code 1 (the other bags are still evaluated)."""
+    give the message and return code 1 (the other bags are still evaluated). ``mcap``: also
+    write the run there (:mod:`fdi_ros.tools.mcap_export`)."""
     from ..bagio.actuator_bag import fault_episodes
     try:
         path = bag_path(b)
@@ -154,10 +155,18 @@ def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=N
 
     with compile_notice(PROG):   # a cold numba cache: say so within 2 s
         rr = run(data, cfg, rules)
+    wrote = ""
+    if mcap:
+        from .mcap_export import write_run_mcap
+        try:
+            n = write_run_mcap(mcap, rr, data, rules)
+        except OSError as e:
+            return f"{PROG}: error: cannot write {mcap}: {e.strerror or e}", {"error": str(e)}, 2
+        wrote = f"\n  wrote {mcap} ({n} messages: /fdi/estimate, /diagnostics)"
     if not (data.truth or data.scenario):
         # no ground truth: every alarm would count as a false alarm; report alarms only
         text, rec = _alarms_only(str(b), rr)
-        return text, rec, 0
+        return text + wrote, rec, 0
     if any(len(eps.get(f, [])) > 1 for f in FAULT_KEYS):
         sc = ep.legacy_score(rr.t, rr.active, eps, grace)
     else:
@@ -165,6 +174,8 @@ def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=N
     es = ep.score_run(rr.t, rr.active, eps, moves=_moves(data), detect_grace=grace,
                       clear_grace=clear_grace, settle=settle)
     lines = [format_score(str(b), sc), ep.format_summary(ep.summarize([es]), indent="  episodes: ")]
+    if wrote:
+        lines.append(wrote.lstrip("\n"))
     if rr.rejected.any():
         lines.append(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
     rec = _json_run(rr, sc, windows)
@@ -190,6 +201,9 @@ def main(argv=None) -> int:
     ap.add_argument("--detector", help="detector YAML (default detector_<preset>)")
     ap.add_argument("--json", help="write results as JSON")
     ap.add_argument("--plots", help="directory for PNG figures")
+    ap.add_argument("--mcap", metavar="OUT.mcap",
+                    help="write the run's estimates and per-sample diagnostics as MCAP (one bag; "
+                         "opens in Foxglove, see fdi_ros/tools/mcap_export.py)")
     ap.add_argument("--grace", type=nonneg_float, default=0.05,
                     help="seconds after a fault's end still counted as its window (legacy false-alarm "
                          "samples; episode detection window; >= 0)")
@@ -219,9 +233,13 @@ def main(argv=None) -> int:
     if err:
         return fail(PROG, err)
     # output paths are checked before the (possibly long) run, so its result is not lost
-    err = (a.json and check_output_file(a.json)) or (a.plots and make_output_dir(a.plots))
+    err = ((a.json and check_output_file(a.json)) or (a.mcap and check_output_file(a.mcap))
+           or (a.plots and make_output_dir(a.plots)))
     if err:
         return fail(PROG, err)
+    if a.mcap and (a.monte_carlo or len(a.bags) != 1):
+        return fail(PROG, f"--mcap writes the run of one bag; give exactly one bag "
+                          f"(got {'--monte-carlo' if a.monte_carlo else len(a.bags)})")
     if a.monte_carlo:
         return monte_carlo(a, a.estimator, det)
     if not a.bags:
@@ -238,7 +256,8 @@ def main(argv=None) -> int:
         with get_context("spawn").Pool(n_proc) as pool:
             outs = list(pool.imap(_bag_worker, jobs))
     else:
-        outs = (evaluate_bag(b, cfg, rules, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags)
+        outs = (evaluate_bag(b, cfg, rules, a.grace, a.clear_grace, a.settle, a.plots, a.mcap)
+                for b in a.bags)
     for b, (text, rec, code) in zip(a.bags, outs):
         print(text, file=sys.stderr if code else sys.stdout)
         results[b] = rec
