@@ -76,10 +76,19 @@ def main(argv=None) -> int:
     if a.profile:
         Path(a.profile).mkdir(parents=True, exist_ok=True)
         prof = {n: str(Path(a.profile).resolve() / f"{n}.prof") for n in ("estimator", "detector")}
-    est = NodeProcess("estimator", est_args, log_dir=tmp, name="est",
-                      python_args=("-m", "cProfile", "-o", prof["estimator"]) if prof else ())
-    det = NodeProcess("detector", det_args, log_dir=tmp, name="det",
-                      python_args=("-m", "cProfile", "-o", prof["detector"]) if prof else ())
+    class Profiled(NodeProcess):
+        """A node under cProfile (``--profile``): ``python -m cProfile -o F -m fdi_ros.cli …``."""
+
+        def __init__(self, *args, out=None, **kw):
+            self.out = out
+            super().__init__(*args, **kw)
+
+        def command(self, node):
+            cmd = super().command(node)
+            return cmd[:1] + ["-m", "cProfile", "-o", self.out] + cmd[1:] if self.out else cmd
+
+    est = Profiled("estimator", est_args, log_dir=tmp, name="est", out=prof["estimator"] if prof else None)
+    det = Profiled("detector", det_args, log_dir=tmp, name="det", out=prof["detector"] if prof else None)
     try:
         def ready():
             for p in (est, det):

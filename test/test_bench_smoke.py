@@ -1,19 +1,32 @@
-"""Smoke test of ``fdi bench``: every estimator benchmark and the Monte-Carlo wall-time run
+"""Smoke test of ``fdi bench`` (the thin entry point ``fdi_ros.tools.bench`` running
+``bench/fdi_bench.py`` of the source tree): every estimator benchmark and the Monte-Carlo wall-time run
 once on a tiny size (``--quick``) and write the JSON keys the issue names. No timing is
 asserted (the figures are meaningless at this size); the ROS pipeline benchmarks (lossless
 rate, latency, ten namespaced pairs, memory) run once in their quick mode when rclpy imports,
-and only their output's structure and the sample counts are checked."""
+and only their output's structure and the sample counts are checked. Without the bench
+directory the entry point says so in one line."""
 from __future__ import annotations
 
 import json
 
 import pytest
 
-pytest.importorskip("numba")
-pytest.importorskip("filterpy")
+
+def test_bench_entry_point_without_the_bench_directory(tmp_path, capsys, monkeypatch):
+    from fdi_ros.tools import bench
+    monkeypatch.setenv("FDI_BENCH_DIR", str(tmp_path / "no_bench_here"))
+    assert bench.main(["--quick"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and "not installed with the package" in err[0] and "bench/" in err[0]
+
+
+def _need_extras():
+    pytest.importorskip("numba")
+    pytest.importorskip("filterpy")
 
 
 def test_bench_quick_estimators_and_montecarlo(tmp_path):
+    _need_extras()
     from fdi_ros.tools import bench
     out = tmp_path / "b.json"
     rc = bench.main(["--quick", "--only", "ekf_l", "ekf_nl", "rotor_ekf", "rotor_ukf", "montecarlo",
@@ -29,6 +42,7 @@ def test_bench_quick_estimators_and_montecarlo(tmp_path):
 
 
 def test_bench_quick_pipeline(tmp_path, ros_env):
+    _need_extras()
     pytest.importorskip("rclpy")
     from fdi_ros.tools import bench
     out = tmp_path / "p.json"

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import gc
 import os
+import sys
 import tracemalloc
+from pathlib import Path
 
 import pytest
 
@@ -88,7 +90,8 @@ def test_estimator_looped_data_does_not_grow(ros_env, tmp_path):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
-    from fdi_ros.nodes.bench_pipeline import _node_params, continuous_bag
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from pipeline_bench import _node_params, continuous_bag   # bench/ (not in the package)
     from fdi_ros.nodes.replay import _open_bag
 
     bag = tmp_path / "cont"                 # the memory benchmark's kind of bag, 5 s

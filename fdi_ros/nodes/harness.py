@@ -1,7 +1,7 @@
-"""Launch-free harness: node subprocesses and an in-process ``/diagnostics`` listener.
+"""Launch-free launcher: node subprocesses and an in-process ``/diagnostics`` listener.
 
-Used by ``fdi monitor`` and the integration tests instead of ``ros2 launch`` (not available
-from pip). ``NodeProcess`` starts ``python -m fdi_ros.cli <node> --ros-args …`` with a copy of
+The product's ``fdi monitor`` starts its nodes with it, instead of ``ros2 launch`` (not
+available from pip); the integration tests and ``bench/`` reuse it. ``NodeProcess`` starts ``python -m fdi_ros.cli <node> --ros-args …`` with a copy of
 ``os.environ`` (the ROS wheels re-exec Python to set ``LD_LIBRARY_PATH``) and stops it with
 SIGINT. ``Listener`` runs its own rclpy context and executor thread, records every
 ``DiagnosticArray`` on ``/diagnostics`` (and optionally the estimate topic) with its arrival
@@ -39,7 +39,7 @@ def write_params_file(path, sections: dict) -> Path:
 class NodeProcess:
     """One node as a subprocess (``fdi <node> --ros-args …``), output to a log file."""
 
-    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None, python_args=()):
+    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None):
         self.node = node
         self.name = name or node
         env = dict(os.environ if env is None else env)
@@ -47,13 +47,16 @@ class NodeProcess:
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
         self.log_path = Path(log_dir or ".") / f"{self.name}.{os.getpid()}.{id(self)}.log"
         self._log = open(self.log_path, "w+")
-        # python_args: interpreter options before ``-m fdi_ros.cli``, e.g. ``-m cProfile -o F``
-        cmd = [sys.executable, *python_args, "-m", "fdi_ros.cli", node]
+        cmd = self.command(node)
         ros_args = list(ros_args)
         if ros_args:
             cmd += ["--ros-args"] + ros_args
         self.cmd = cmd
         self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+
+    def command(self, node: str) -> list:
+        """The command line before ``--ros-args`` (a subclass may wrap the interpreter)."""
+        return [sys.executable, "-m", "fdi_ros.cli", node]
 
     def poll(self):
         return self.proc.poll()

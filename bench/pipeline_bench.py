@@ -1,4 +1,4 @@
-"""ROS pipeline benchmarks for ``fdi bench``: replay → estimator → detector as three processes.
+"""ROS pipeline benchmarks for ``fdi bench`` (``bench/fdi_bench.py``): replay → estimator → detector as three processes.
 
 Every timing comes from DDS itself: the benchmark's listener (:class:`_RawListener`)
 subscribes raw and reads each message's ``source_timestamp`` (the publisher's wall clock when
@@ -66,9 +66,9 @@ def warm_kernel() -> float:
     the seconds it took; best effort (errors are left to the nodes to report)."""
     t0 = time.monotonic()
     try:
-        from ..estimation.config import EKFConfig
-        from ..estimation.ekf import ParameterEKF
-        from ..paramfile import config_path, load_params
+        from fdi_ros.estimation.config import EKFConfig
+        from fdi_ros.estimation.ekf import ParameterEKF
+        from fdi_ros.paramfile import config_path, load_params
         ParameterEKF(EKFConfig.from_dict(dict(load_params(config_path("ekf_nl"), "estimator"),
                                               backend="numba")))
     except Exception:
@@ -114,7 +114,7 @@ def peek_stamp(b):
 def set_sched(priority: int) -> str:
     """SCHED_FIFO ``priority`` (0: SCHED_OTHER) for every thread of this process."""
     if priority:
-        from ._common import apply_sched
+        from fdi_ros.nodes._common import apply_sched
         return apply_sched(priority)
     for t in os.listdir("/proc/self/task"):
         try:
@@ -249,7 +249,7 @@ class _RawListener:
     def watch_diagnostics(self, topic="/diagnostics"):
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from .cdr import parse_array
+        from fdi_ros.nodes.cdr import parse_array
         diag, est, lock = self.diag, self.est, self.lock
 
         def handle(b, info):
@@ -323,7 +323,7 @@ class _Pipeline:
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
 
-        from .harness import NodeProcess
+        from fdi_ros.nodes.harness import NodeProcess
 
         _env()
         self.pfile = _node_params(tmp, backend=backend)
@@ -363,9 +363,9 @@ class _Pipeline:
     def replay(self, rate: float, bag: str = "set4", timeout: float = 60.0, wait_n: int = 1, replay_args=()):
         """Replay the bag once at ``rate``; returns (published stamps, {stamp: (detector's
         source_ns, received_ns)} of the first detector status array per stamp)."""
-        from ..bagio.actuator_bag import read_actuator_bag
-        from ..paramfile import bag_path
-        from .harness import NodeProcess
+        from fdi_ros.bagio.actuator_bag import read_actuator_bag
+        from fdi_ros.paramfile import bag_path
+        from fdi_ros.nodes.harness import NodeProcess
 
         lis = self.listener
         path = Path(bag) if Path(str(bag)).exists() else bag_path(bag)
@@ -440,9 +440,9 @@ def continuous_bag(path, seconds: float, sets=("set1", "set2", "set3", "set4")) 
     ``seconds`` of bag time, as an MCAP bag at ``path``; returns the number of samples."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from ..bagio.actuator_bag import (JOINT_STATES, JS_TYPE, SPEED_COMMAND, _typestore,
+    from fdi_ros.bagio.actuator_bag import (JOINT_STATES, JS_TYPE, SPEED_COMMAND, _typestore,
                                       joint_state, read_actuator_bag)
-    from ..paramfile import bag_path
+    from fdi_ros.paramfile import bag_path
     ts = _typestore()
     segs = [read_actuator_bag(bag_path(s)) for s in sets]
     n_total = int(round(seconds / 0.01))
@@ -466,8 +466,8 @@ def continuous_bag(path, seconds: float, sets=("set1", "set2", "set3", "set4")) 
 
 
 def _node_params(tmp, qos_depth=None, backend="numba"):
-    from ..paramfile import config_path, load_params
-    from .harness import write_params_file
+    from fdi_ros.paramfile import config_path, load_params
+    from fdi_ros.nodes.harness import write_params_file
     est = dict(load_params(config_path("ekf_nl"), "estimator"), backend=backend, diagnostics_period=1.0)
     det = load_params(config_path("detector_ekf_nl"), "detector")
     if qos_depth:
@@ -483,7 +483,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401  (loads the type support)
     from sensor_msgs.msg import JointState
 
-    from .harness import NodeProcess
+    from fdi_ros.nodes.harness import NodeProcess
     _env()
     seconds = 3.0 if quick else 30.0
     prio = int(os.environ.get("FDI_BENCH_MULTI_SCHED_PRIORITY", "0"))
@@ -628,7 +628,7 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
 
 def run_memory(tmp: str, quick: bool) -> dict:
     """RSS of replay, estimator and detector over one hour of bag time (see the docstring)."""
-    from .harness import NodeProcess
+    from fdi_ros.nodes.harness import NodeProcess
     _env()
     seg = 10.0 if quick else 60.0
     total = 30.0 if quick else 3600.0
