@@ -39,8 +39,13 @@ def _cli(capsys, argv):
 _NOTICE = ("numba is compiling the EKF kernels", ": still compiling (", ": ready after ")
 
 
+def _lines(err):
+    """stderr's lines without blank ones and without the slow-start notice."""
+    return [ln for ln in err.splitlines() if ln.strip() and not any(n in ln for n in _NOTICE)]
+
+
 def _one_line_error(rc, err, needle, code=2):
-    lines = [ln for ln in err.splitlines() if ln.strip() and not any(n in ln for n in _NOTICE)]
+    lines = _lines(err)
     assert rc == code, (rc, err)
     assert "Traceback" not in err, err
     assert len(lines) == 1, err
@@ -131,7 +136,7 @@ def test_misspelt_section_warns(tmp_path, capsys):
     f = tmp_path / "est.yaml"
     f.write_text(yaml.safe_dump(doc))
     rc, out, err = _cli(capsys, ["eval", "set3", "--estimator", str(f)])
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = _lines(err)
     assert rc == 0 and len(lines) == 1 and "Traceback" not in err, err
     assert "'/**/estimatr'" in lines[0] and "warning" in lines[0] and "misspelt" in lines[0]
     assert "set3:" in out
@@ -141,7 +146,7 @@ def test_calibrate_nis_gate_without_rebase_warns(tmp_path, capsys):
     out_yaml = tmp_path / "c.yaml"
     rc, out, err = _cli(capsys, ["calibrate", "--sets", "3", "--seeds", "1", "--variants", "0",
                                  "--nis-gate", "3", "--out", str(out_yaml)])
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = _lines(err)
     assert rc == 0 and len(lines) == 1 and "--nis-gate is ignored" in lines[0], err
     assert out_yaml.exists()
 
@@ -179,7 +184,7 @@ def test_eval_bag_without_ground_truth_reports_alarms_only(tmp_path, capsys):
     bag = _bag_without_truth(ROOT / "bags/set3", tmp_path / "notruth")
     js = tmp_path / "r.json"
     rc, out, err = _cli(capsys, ["eval", str(bag), "--json", str(js)])
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = _lines(err)
     assert rc == 0 and len(lines) == 1 and "cannot be scored" in lines[0], err
     assert "false-alarm" not in out and "absent" not in out and "alarms only" in out
     r = json.loads(js.read_text())["bags"][str(bag)]
