@@ -22,7 +22,8 @@ PROBLEMS = ("rejected", "out_of_order", "duplicates", "commands_held", "no_comma
 COUNTERS = ("measurements", "processed", "rejected", "out_of_order", "duplicates",
             "time_jump_resets", "service_resets", "guard_trips", "commands_held", "no_command",
             "future_stamps", "stale_stamps", "gaps", "missing_samples", "missing_in_jumps", "commands",
-            "commands_stale", "commands_future", "commands_late", "commands_replaced")
+            "commands_stale", "commands_future", "commands_late", "commands_replaced",
+            "reset_discarded")
 
 
 def filter_status(counts: dict, new: dict, *, guard: str, subscribers: int, local: bool,

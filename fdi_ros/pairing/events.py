@@ -20,7 +20,7 @@ STEP, FINAL, RESET, DROP, NOTE = "step", "final", "reset", "drop", "note"
 
 #: why a received measurement is not used (each a counter)
 DROP_REASONS = ("duplicates", "out_of_order", "stale_stamps", "future_stamps", "no_command",
-                "malformed")
+                "malformed", "reset_discarded")
 #: why a received command is not used (each a counter)
 COMMAND_REJECTS = ("commands_stale", "commands_future")
 

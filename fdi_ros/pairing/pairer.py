@@ -13,8 +13,8 @@ One state machine for the node and the offline reader (docs/PAIRING.md). Three l
    strays: they are dropped and counted (``stale_stamps``/``future_stamps``,
    ``commands_stale``/``commands_future``).
 2. **Timeline change, both streams.** A candidate timeline is confirmed when measurements and
-   commands both jumped to it (their first stamps within ``jump_threshold``), or when
-   ``confirm`` measurements continue it. Then the old timeline's waiting measurements are
+   commands both jumped to it (their first stamps within ``jump_threshold``, ``confirm`` + 1
+   messages in all), or when ``confirm`` measurements continue it. Then the old timeline's waiting measurements are
    finished (their commands held), every buffer is cleared, the filter is reset (RESET) and
    the new timeline starts with the candidates. A stray on either stream alone never moves
    the timeline.
@@ -56,12 +56,17 @@ class StreamPairer:
         self.counts = new_counters()
         self.last_problem = ""
         self.out: list = []
-        self.reset(why="start")
+        self._clear("start")
 
     # ------------------------------------------------------------------ state
     def reset(self, why: str = "service"):
         """Forget everything about the streams (timelines, buffers, candidates); the next
-        message starts a new timeline. Counters are kept."""
+        message starts a new timeline. Counters are kept; measurements still waiting are
+        counted as ``reset_discarded``."""
+        self.counts["reset_discarded"] += self.waiting
+        self._clear(why)
+
+    def _clear(self, why):
         self.cmds = CommandBuffer(self.cfg.max_pending)
         self.pending: deque = deque()   # (t_ns, item, arrived)
         self.open = None                # (t_ns, arrived, provisional u) stepped, not final
@@ -72,7 +77,8 @@ class StreamPairer:
         self.last_cmd_arrival = None
         self.m_cand: list = []          # [(t_ns, item, arrived, valid)]
         self.m_kind = None              # gap | ahead | back | off
-        self.c_cand: list = []          # [(t_ns, u)]
+        self.c_ahead: list = []         # [(t_ns, u)] commands waiting for the measurements
+        self.c_cand: list = []          # [(t_ns, u)] commands of a possible other timeline
         self.c_kind = None              # ahead | back
         self._gaps: deque = deque(maxlen=64)   # [lo, hi, missing left] of recent gaps
         self._why = why
@@ -101,8 +107,8 @@ class StreamPairer:
                 if t_ns == last:
                     self._drop(e, "duplicates", f"repeated stamp {_s(t_ns)}")
                     return self.out
-                if t_ns > last:                    # continues after the held one: a real gap
-                    self._accept_held()
+                if t_ns > last or self._classify_m(t_ns) in ("back", "ahead", "off"):
+                    self._accept_held()            # continued after it (or a stray did): a gap
             elif 0 < t_ns - last <= self._thr and valid:
                 run.append(e)
                 self._maybe_change(now)
@@ -137,21 +143,29 @@ class StreamPairer:
         c = self.counts
         c["commands"] += 1
         self.last_cmd_arrival = now
-        run = self.c_cand
+        run, ahead = self.c_cand, self.c_ahead
         if run and 0 < t_ns - run[-1][0] <= self._thr:
             run.append((t_ns, u))
             self._agree()
-            if self.c_cand and self.c_kind == "ahead":
-                self._promote()
-                self._drain(now)
+            return self.out
+        if ahead and 0 < t_ns - ahead[-1][0] <= self._thr:
+            ahead.append((t_ns, u))                # still leading the measurements
             return self.out
         kind = self._classify_c(t_ns)
-        if run:
-            self._drop_c_cand()
-        if kind != "on":
+        if kind == "near":
+            ahead.append((t_ns, u))
+            return self.out
+        if kind != "on":                           # another timeline, or a stray
+            if run:
+                self._drop_c_cand()
             self.c_cand, self.c_kind = [(t_ns, u)], kind
             self._agree()
             return self.out
+        if run:
+            self._drop_c_cand()                    # the stream is back: the candidates strayed
+        if ahead:
+            self._count_c_cand(ahead, "ahead")
+            ahead.clear()
         if self.last_final is not None and t_ns <= self.last_final:
             c["commands_late"] += 1    # kept for later measurements; the final ones stay
             self._note("cmdlate", f"command stamped {_s(t_ns)} arrived after the measurement "
@@ -211,19 +225,18 @@ class StreamPairer:
         if t < back - self._thr:
             return "back"
         fwd = max(x for x in (hc, hm) if x is not None)
-        return "ahead" if t > fwd + self._lead else "on"
+        if t <= fwd + self._lead:
+            return "on"
+        return "near" if t <= fwd + self._thr and not self.c_ahead else "ahead"
 
     def _agree(self):
         """Both streams jumped to the same place: the timeline changes (or, for a held gap,
         the gap is real)."""
         m, cc = self.m_cand, self.c_cand
-        if not (m and cc) or abs(cc[0][0] - m[0][0]) > self._thr:
+        if not (m and cc) or abs(cc[0][0] - m[0][0]) > self._thr or \
+                len(m) + len(cc) <= self.cfg.confirm:     # one stray on each stream is not enough
             return
-        if self.m_kind == "gap":
-            self._accept_held()
-            self._promote()
-            self._drain(m[0][2])
-        else:
+        if self.m_kind != "gap":
             self._change()
 
     def _maybe_change(self, now, force=False):
@@ -253,7 +266,7 @@ class StreamPairer:
             n = int(round((run[0][0] - old) / self._T)) - 1
             c["missing_samples"] += n
             c["missing_in_jumps"] += n
-        self.reset(why={"back": "jump back", "ahead": "jump ahead"}.get(kind, "other timeline"))
+        self._clear({"back": "jump back", "ahead": "jump ahead"}.get(kind, "other timeline"))
         way = {"back": "back", "ahead": "ahead"}.get(kind, "to another timeline")
         text = (f"time jumped {way}" + (f" from {_s(old)}" if old is not None else "")
                 + f" to {_s(run[0][0])} on the measurements" + (" and the commands" if cands else "")
@@ -264,8 +277,7 @@ class StreamPairer:
             if t_ns <= first:
                 self.cmds.add(t_ns, u)
             else:                                  # after the first measurement: wait for it
-                self.c_cand.append((t_ns, u))
-                self.c_kind = "ahead"
+                self.c_ahead.append((t_ns, u))
         for e in run:
             self._accept(e)
 
@@ -277,8 +289,8 @@ class StreamPairer:
 
     def _promote(self):
         """Commands waiting ahead that the measurements have reached join the timeline."""
-        cc, h = self.c_cand, self.h_m
-        if self.c_kind != "ahead" or not cc or h is None:
+        cc, h = self.c_ahead, self.h_m
+        if not cc or h is None:
             return
         k = 0
         while k < len(cc) and cc[k][0] <= h:
