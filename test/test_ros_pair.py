@@ -233,7 +233,9 @@ def test_pair_bad_input_same_as_separate_nodes(ros_env, tmp_path):
         assert_replay_ok(rp)
         want = dict(measurements=92, processed=85, rejected=5, duplicates=1, out_of_order=0,
                     future_stamps=1, time_jump_resets=1, commands_held=5, no_command=0, gaps=0,
-                    missing_samples=0)
+                    # the forward jump's skipped stamps (0.69 s -> 100 s at 10 ms) are counted
+                    # as missing, so sent = received + missing holds across it (docs/PAIRING.md)
+                    missing_samples=9930, missing_in_jumps=9930)
         p.listener.wait_for(lambda: estimator_status(p).get("processed") == "85"
                             and estimator_status(p).get("pending") == "0", 30, "85 processed")
         v = copies_done(p, handed=85)
