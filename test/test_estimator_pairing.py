@@ -57,9 +57,9 @@ def node(ros_module_env):
 @pytest.fixture
 def fresh(node, monkeypatch):
     """The node with a fresh state; its estimates captured as StepResults (copied)."""
-    import fdi_ros.nodes.estimator as est
+    import fdi_ros.nodes._common as common   # what the estimator encodes with
 
-    monkeypatch.setattr(est, "encode_estimate_cdr",
+    monkeypatch.setattr(common, "encode_estimate_cdr",
                         lambda sec, nsec, r, hw, epoch_ns: (sec * 10**9 + nsec, r.t, r.z.copy(),
                                                             np.array(r.sigma), np.array(r.innovation),
                                                             r.nis))

@@ -70,9 +70,9 @@ def reference(bag, node):
 
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
 def test_rotor_any_order_gives_the_offline_results(node, streams, reference, monkeypatch, seed):
-    import fdi_ros.nodes.estimator as est
+    import fdi_ros.nodes._common as common   # what the estimator encodes with
 
-    monkeypatch.setattr(est, "encode_estimate_cdr",
+    monkeypatch.setattr(common, "encode_estimate_cdr",
                         lambda sec, nsec, r, hw, epoch_ns: (r.z.copy(), r.nis))
     pub = RecordingPub()
     monkeypatch.setattr(node, "pub", pub)

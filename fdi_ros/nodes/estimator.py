@@ -17,7 +17,6 @@ the estimates. ``~/reset`` (std_srvs/Trigger) clears the filter and all pairing 
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -28,11 +27,12 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..pairing import DROP, FINAL, NOTE, RESET, STEP, StreamPairer
-from ._common import (apply_sched, encode_estimate, encode_estimate_cdr, key_values, level_bytes,
-                      run_node, stamp_ns, status_prefix, warn_unapplied_sections)
+from ._common import (apply_sched, key_values, level_bytes, run_node, stamp_ns, status_prefix,
+                      warn_unapplied_sections)
 from .estimator_params import (DEFAULT_PRESET, NODE_PARAMS, PROG, build_config,  # noqa: F401
                                declare_params, pairing_config)
-from .estimator_status import COUNTERS, filter_status, stats
+from .estimator_publish import problem, publish_estimate
+from .estimator_status import filter_status, stats, status_pairs
 
 
 class Estimator(Node):
@@ -142,7 +142,7 @@ class Estimator(Node):
     def on_measurement(self, msg):
         y = self.adapter.measurement(msg)
         ok = all(math.isfinite(v) for v in y)
-        item = (msg.header.stamp, y, None if ok else self._problem(msg))
+        item = (msg.header.stamp, y, None if ok else problem(self.adapter, msg))
         self._apply(self.pairer.measurement(stamp_ns(msg.header.stamp), item, ok, time.monotonic()))
 
     def on_command(self, msg):
@@ -167,15 +167,6 @@ class Estimator(Node):
         response.success = True
         response.message = "filter and pairing state reset; it restarts at the next measurement"
         return response
-
-    def _problem(self, msg):
-        if self.adapter.kind == "actuator":
-            from ..bagio.actuator_bag import measurement_problem
-            why = measurement_problem(msg)
-            if why:
-                return why
-        return (f"NaN/inf or missing values (name {list(msg.name)}, {len(msg.position)} "
-                f"positions, {len(msg.velocity)} velocities)")
 
     # ------------------------------------------------------------ the pairer's decisions
     def _apply(self, events):
@@ -226,28 +217,8 @@ class Estimator(Node):
             self._warn("guard", self.pairer.last_problem)
         self._n_pub = 1 if r.reset else self._n_pub + 1
         if (self._n_pub - 1) % self.p["publish_every"] == 0:   # the first, then every k-th
-            self._publish(stamp, r)
+            publish_estimate(self, stamp, r)
         return True
-
-    def _publish(self, stamp, r):
-        from .adapters import ros_stamp
-        if not self.p["publish_states"]:     # θ only (the detector's input)
-            nx = self.ekf.nx
-            r = dataclasses.replace(r, names=r.names[nx:], z=r.z[nx:], sigma=r.sigma[nx:])
-        sec, nsec, local = int(stamp.sec), int(stamp.nanosec), self.local
-        if local is not None:                # the pair's detector: /diagnostics first
-            local.on_local_result(sec, nsec, r, self.epoch_ns)
-            self.n_handed += 1
-        if self.p["raw_cdr"]:
-            msg = encode_estimate_cdr(sec, nsec, r, self.p["hardware_id"], epoch_ns=self.epoch_ns)
-        else:
-            msg = encode_estimate(ros_stamp(stamp), r, self.p["hardware_id"], epoch_ns=self.epoch_ns)
-        if local is not None:
-            if not self.p["raw_cdr"]:        # the bytes, as the detector recognises its copy
-                from rclpy.serialization import serialize_message
-                msg = serialize_message(msg)
-            local.copies.add(msg)            # its DDS copy, to be skipped
-        self.pub.publish(msg)
 
     def _guard(self) -> str:
         return f"mean NIS over {self.config.guard_window} samples > {self.config.guard_nis:g}"
@@ -263,20 +234,7 @@ class Estimator(Node):
         level, msg = filter_status(c, new, guard=self._guard(), subscribers=subs,
                                    local=self.local is not None, rate=rate, nis_mean=nis_mean,
                                    estimate_topic=self.pub.topic_name)
-        pairs = [("preset", self.config.preset), ("model", self.config.model)]
-        pairs += [(k, str(c[k])) for k in COUNTERS]
-        pairs += [("pending", str(self.pairer.waiting)), ("unaccounted", str(self.pairer.unaccounted())),
-                  ("update_rate", rate), ("nis_mean", nis_mean),
-                  ("nis_last", self.nis[-1] if self.nis else math.nan),
-                  ("compute_ms_mean", comp * 1e3), ("compute_ms_max", self.compute_max * 1e3),
-                  ("estimate_subscribers", str(subs)),
-                  ("last_stamp", self.stamps[-1] / 1e9 if self.stamps else math.nan),
-                  ("last_problem", self.pairer.last_problem), ("scheduling", self.sched),
-                  ("intra_process", self.local_state)]
-        if self.local_copies is not None:   # estimates handed over; their DDS copies
-            pairs += [("intra_process_handed", str(self.n_handed)),
-                      ("intra_process_copies_skipped", str(self.local_copies.skipped)),
-                      ("intra_process_copies_lost", str(self.local_copies.lost))]
+        pairs = status_pairs(self, c, rate, nis_mean, comp, subs)
         st = DiagnosticStatus(level=level_bytes(level), name=f"{status_prefix(self)}: filter",
                               hardware_id=self.p["hardware_id"], message=msg, values=key_values(pairs))
         arr = DiagnosticArray()

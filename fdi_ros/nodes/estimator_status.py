@@ -50,3 +50,22 @@ def stats(stamps, nis, compute) -> tuple:
     nis_mean = sum(nis) / len(nis) if nis else math.nan
     comp = sum(compute) / len(compute) if compute else math.nan
     return rate, nis_mean, comp
+
+
+def status_pairs(node, c: dict, rate: float, nis_mean: float, comp: float, subs: int) -> list:
+    """The status KeyValues (key, value) of an estimator node (read, duck-typed)."""
+    nis, stamps, local = node.nis, node.stamps, node.local_copies
+    pairs = [("preset", node.config.preset), ("model", node.config.model)]
+    pairs += [(k, str(c[k])) for k in COUNTERS]
+    pairs += [("pending", str(node.pairer.waiting)), ("unaccounted", str(node.pairer.unaccounted())),
+              ("update_rate", rate), ("nis_mean", nis_mean), ("nis_last", nis[-1] if nis else math.nan),
+              ("compute_ms_mean", comp * 1e3), ("compute_ms_max", node.compute_max * 1e3),
+              ("estimate_subscribers", str(subs)),
+              ("last_stamp", stamps[-1] / 1e9 if stamps else math.nan),
+              ("last_problem", node.pairer.last_problem), ("scheduling", node.sched),
+              ("intra_process", node.local_state)]
+    if local is not None:   # estimates handed over to the pair's detector; their DDS copies
+        pairs += [("intra_process_handed", str(node.n_handed)),
+                  ("intra_process_copies_skipped", str(local.skipped)),
+                  ("intra_process_copies_lost", str(local.lost))]
+    return pairs
