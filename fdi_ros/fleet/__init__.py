@@ -1,0 +1,21 @@
+"""Many actuators in one process, from a robot's standard topics (ROS-free core).
+
+A robot publishes all its joints in one ``sensor_msgs/JointState`` (names in any order,
+any number of joints) and takes speed commands either as a JointState or as a
+``std_msgs/Float64MultiArray`` (ros2_control's forward command controllers). This package
+maps such streams onto N actuator monitors, each the pair ``ParameterEKF`` + ``Detector``
+the single-actuator nodes run, so that one process watches a whole arm:
+
+- :mod:`.jointmap`: joint names → indices, re-resolved when the name order changes, with
+  the reason when a joint is missing or a message is malformed;
+- :mod:`.commands`: where an actuator's speed command n_ref comes from (a JointState
+  velocity by joint name, or an index in a Float64MultiArray);
+- :mod:`.pairing`: measurements paired with the command of the same or latest earlier stamp
+  (the offline rule), behind a small interface;
+- :mod:`.monitor`: the actuator specifications (from flat ROS-style parameters) and the
+  :class:`~.monitor.Fleet` that steps N filters and detectors per sample;
+- :mod:`.updater`: diagnostic_updater-style publication of statuses (a period, at once on a
+  level change, the worst level since the previous publication).
+
+The node ``fdi_ros.nodes.fleet`` is a thin adapter around it (docs/FLEET.md).
+"""

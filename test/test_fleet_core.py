@@ -1,0 +1,264 @@
+"""The ROS-free fleet core (fdi_ros.fleet): joint maps, command sources, N monitors.
+
+Checks that a 7-joint JointState whose names are shuffled between messages gives each
+actuator exactly the offline run of its own data (``fdi_ros.evaluation.runner.run``: the
+estimates, σ, NIS and every fault level bit for bit), for one and for three actuators on
+one stream, with the command from a JointState velocity by name and from a
+Float64MultiArray index; that a missing joint or a malformed message is an ERROR outcome
+with the reason (never an exception); the pairing rule; the status throttle; parameter
+errors naming the parameter. Deterministic (fixed seeds), no ROS.
+"""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from fdi_ros.bagio.actuator_bag import read_actuator_bag
+from fdi_ros.evaluation.runner import run
+from fdi_ros.fleet.jointmap import JointMap
+from fdi_ros.fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
+from fdi_ros.fleet.pairing import StampPairer
+from fdi_ros.fleet.updater import StatusThrottle
+from fdi_ros.paramfile import bag_path
+
+ARM = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper"]
+
+
+def _bag(name):
+    try:
+        return read_actuator_bag(bag_path(name))
+    except FileNotFoundError:
+        pytest.skip(f"shipped bag {name} not present (run 'fdi make-bags')")
+
+
+def js(t_ns, names, position, velocity):
+    st = SimpleNamespace(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+    return SimpleNamespace(header=SimpleNamespace(stamp=st), name=list(names),
+                           position=list(position), velocity=list(velocity), effort=[])
+
+
+def arm_stream(datas, joints, seed=7):
+    """Measurement and command JointStates of a 7-joint arm carrying each data set on its
+    (motor, servo, command) joints; the other joints get random values; names shuffled per
+    message."""
+    rng = np.random.default_rng(seed)
+    K = len(datas[0].t)
+    meas, cmds = [], []
+    for k in range(K):
+        t_ns = datas[0].t0_ns + int(round(datas[0].t[k] * 1e9))
+        pos = {j: float(rng.normal()) for j in ARM}
+        vel = {j: float(rng.normal()) for j in ARM}
+        cvel = {j: float(rng.normal()) for j in ARM}
+        for d, (m, s, c) in zip(datas, joints):
+            vel[m] = float(d.n_m[k])
+            pos[s] = float(d.s_m[k])
+            cvel[c] = float(d.n_ref[k])
+        order = list(rng.permutation(ARM))
+        meas.append(js(t_ns, order, [pos[j] for j in order], [vel[j] for j in order]))
+        order = list(rng.permutation(ARM))
+        cmds.append(js(t_ns, order, [], [cvel[j] for j in order]))
+    return meas, cmds
+
+
+def run_fleet(fleet, meas, cmds=None, arrays=None):
+    """Every measurement through the pairer and the fleet, commands arriving first."""
+    pairer = StampPairer(0.1, 1000, int(0.5e9), enabled=fleet.commands.uses_joint_state)
+    outs = []
+    for k, m in enumerate(meas):
+        t_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        if arrays is not None:
+            fleet.commands.on_array(arrays[k])
+        if cmds is not None and fleet.commands.uses_joint_state:
+            pairer.add_command(t_ns, fleet.commands.from_joint_state(cmds[k]), now=0.0)
+        Y, why = fleet.measurements(m)
+        U_arr = fleet.commands.assemble()   # the array commands in force now
+        pairer.add_measurement(t_ns, (Y, why, U_arr), now=0.0)
+        for t, (Y, why, _), val, held in pairer.pop_ready(now=0.0):
+            U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)))
+            outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
+    for t, (Y, why, _), val, held in pairer.pop_ready(now=0.0, force=True):
+        U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)))
+        outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
+    return outs
+
+
+def assert_equals_offline(outs, k, spec, data):
+    rr = run(data, spec.config, spec.make()[1].rules)
+    assert len(outs) == len(rr.t)
+    names = rr.names
+    for i, (t, o) in enumerate(outs):
+        oc = o[k]
+        assert not rr.rejected[i]
+        assert oc.result is not None, oc.problem
+        assert np.array_equal(oc.result.z, rr.z[i]), f"sample {i}: z differs"
+        assert np.array_equal(oc.result.sigma, rr.sigma[i])
+        assert oc.result.nis == rr.nis[i] or (math.isnan(oc.result.nis) and math.isnan(rr.nis[i]))
+        for s in oc.statuses:
+            assert s.level == rr.level[s.fault][i], f"sample {i} {s.fault}"
+            st = rr.stat[s.fault][i]
+            assert s.statistic == st or (math.isnan(s.statistic) and math.isnan(st))
+    assert tuple(names) == tuple(outs[0][1][k].result.names)
+    return rr
+
+
+def test_jointmap_reresolves_and_explains():
+    jm = JointMap([("velocity", "elbow"), ("position", "wrist_3")])
+    v, why = jm.extract(js(0, ARM, range(7), [10.0 + i for i in range(7)]))
+    assert v.tolist() == [12.0, 5.0] and why == [None, None]
+    rev = ARM[::-1]
+    v, why = jm.extract(js(0, rev, range(7), [10.0 + i for i in range(7)]))
+    assert v.tolist() == [14.0, 1.0] and jm.resolutions == 2
+    v, why = jm.extract(js(0, ARM[:5], range(5), range(5)))
+    assert math.isnan(v[1]) and why[1].startswith("no joint 'wrist_3' in joint_states name")
+    assert why[0] is None and v[0] == 2.0
+    v, why = jm.extract(js(0, ARM, range(7), range(3)))
+    assert why[0] == "velocity has 3 values for 7 names" and why[1] is None
+    v, why = jm.extract(js(0, ARM, [math.nan] * 7, range(7)))
+    assert why[1] == "position[wrist_3] is nan" and math.isnan(v[1])
+
+
+def test_default_single_actuator_on_the_shipped_bag_topics():
+    """No parameters: one actuator on joints motor/servo, command JointState velocity[motor]
+    (the shipped bags' layout), equal to the offline run."""
+    d = _bag("set3")
+    specs = specs_from_params({})
+    assert [s.name for s in specs] == ["actuator"] and specs[0].hardware_id == "industrial_actuator"
+    fleet = Fleet(specs)
+    meas = [js(int(round(t * 1e9)), ["motor", "servo"], [math.nan, s], [n, math.nan])
+            for t, n, s in zip(d.t, d.n_m, d.s_m)]
+    cmds = [js(int(round(t * 1e9)), ["motor"], [], [u]) for t, u in zip(d.t, d.n_ref)]
+    outs = run_fleet(fleet, meas, cmds)
+    rr = assert_equals_offline(outs, 0, specs[0], d)
+    assert rr.level["position_sensor"].max() == 2      # set3 has a sensor fault: an alarm
+
+
+def test_seven_joint_shuffled_stream_three_actuators_equal_offline():
+    datas = [_bag("set1"), _bag("set3"), _bag("set4")]
+    joints = [("shoulder_pan", "shoulder_lift", "shoulder_pan"),
+              ("wrist_1", "elbow", "wrist_1"),
+              ("gripper", "wrist_3", "gripper")]
+    params = {"actuators": ["base", "wrist", "tool"]}
+    for a, (m, s, c) in zip(params["actuators"], joints):
+        params.update({f"{a}.motor_joint": m, f"{a}.servo_joint": s, f"{a}.command.type": "joint_state",
+                       f"{a}.command.joint": c})
+    specs = specs_from_params(params)
+    assert [s.hardware_id for s in specs] == ["base", "wrist", "tool"]
+    fleet = Fleet(specs)
+    meas, cmds = arm_stream(datas, joints)
+    assert len({tuple(m.name) for m in meas}) > 100        # the order really changes
+    outs = run_fleet(fleet, meas, cmds)
+    for k, d in enumerate(datas):
+        assert_equals_offline(outs, k, specs[k], d)
+    assert fleet.jmap.resolutions > 100
+
+
+def test_float64multiarray_command_source_equals_offline():
+    datas = [_bag("set2"), _bag("set4")]
+    params = {"actuators": ["left", "right"],
+              "left.motor_joint": "elbow", "left.servo_joint": "wrist_2",
+              "left.command.type": "array", "left.command.index": 4,
+              "right.motor_joint": "wrist_3", "right.servo_joint": "wrist_3",
+              "right.command.type": "array", "right.command.index": 0}
+    specs = specs_from_params(params)
+    fleet = Fleet(specs)
+    meas, _ = arm_stream(datas, [("elbow", "wrist_2", "elbow"), ("wrist_3", "wrist_3", "wrist_3")])
+    rng = np.random.default_rng(3)
+    arrays = []
+    for k in range(len(meas)):
+        a = rng.normal(size=6)
+        a[4], a[0] = datas[0].n_ref[k], datas[1].n_ref[k]
+        arrays.append(a)
+    outs = run_fleet(fleet, meas, arrays=arrays)
+    for k, d in enumerate(datas):
+        assert_equals_offline(outs, k, specs[k], d)
+
+
+def test_missing_joint_is_an_error_outcome_with_the_reason():
+    d = _bag("set1")
+    specs = specs_from_params({"actuators": ["a", "b"], "a.motor_joint": "elbow",
+                               "a.servo_joint": "wrist_1", "a.command.joint": "elbow",
+                               "b.motor_joint": "no_such_joint", "b.servo_joint": "wrist_1",
+                               "b.command.type": "array", "b.command.index": 9})
+    fleet = Fleet(specs)
+    meas, cmds = arm_stream([d], [("elbow", "wrist_1", "elbow")])
+    outs = run_fleet(fleet, meas[:20], cmds[:20], arrays=[np.zeros(3)] * 20)
+    assert len(outs) == 20
+    for _, o in outs:
+        assert o[0].result is not None
+        b = o[1]
+        assert b.result is None and b.level in (1, 2)
+    # the command index beyond the array is the first reason (no command yet)
+    assert outs[0][1][1].problem == "Float64MultiArray command has 3 values, no index 9"
+    # a valid command, the joint still missing: ERROR naming the joint
+    fleet2 = Fleet(specs)
+    outs = run_fleet(fleet2, meas[:5], cmds[:5], arrays=[np.zeros(10)] * 5)
+    b = outs[-1][1][1]
+    assert b.level == ERROR and b.problem.startswith("no joint 'no_such_joint' in joint_states name")
+
+
+def test_pairer_waits_for_the_command_of_the_stamp_and_holds_on_timeout():
+    p = StampPairer(0.1, 1000, int(0.5e9))
+    p.add_command(0, "u0", now=0.0)
+    p.add_measurement(10, "m10", now=0.0)
+    assert p.pop_ready(now=0.05, check_timeout=True) == []       # the command of 10 may come
+    p.add_command(10, "u10", now=0.06)
+    assert p.pop_ready(now=0.06) == [(10, "m10", "u10", False)]
+    p.add_measurement(20, "m20", now=0.07)
+    p.add_command(30, "u30", now=0.07)
+    assert p.pop_ready(now=0.07) == [(20, "m20", "u10", False)]  # latest earlier
+    p.add_measurement(40, "m40", now=0.08)
+    assert p.pop_ready(now=0.1, check_timeout=True) == []
+    assert p.pop_ready(now=0.2, check_timeout=True) == [(40, "m40", "u30", True)]
+    assert p.held == 1
+    q = StampPairer(0.1, 1000, int(0.5e9))
+    q.add_measurement(5, "m", now=0.0)
+    assert q.pop_ready(now=0.0, force=True) == [(5, "m", None, True)]   # no command at all
+
+
+def test_throttle_publishes_a_one_sample_alarm_at_once_and_at_the_period():
+    th = StatusThrottle(1.0)
+    st = lambda lv, msg: (lv, "fleet: a position sensor", msg, "a", [("level", str(lv))])
+    assert th.due(0.0) is False
+    assert th.offer("k", 0, 0.00, st(0, "ok"), 0.1) is False
+    assert th.offer("k", 2, 0.01, st(2, "fault"), 5.0) is True     # publish now
+    out = th.take("k")
+    assert out[0] == 2 and out[2] == "fault"
+    assert th.offer("k", 0, 0.02, st(0, "ok"), 0.2) is True        # back to OK: publish now
+    out = th.take("k")
+    assert out[0] == 0                                             # window: the OK sample only
+    for i in range(3, 50):
+        assert th.offer("k", 0, i / 100, st(0, "ok"), 0.3) is False
+    assert th.due(0.5) is False and th.due(1.0) is True
+    out = th.take("k")
+    vals = dict(out[4])
+    assert out[0] == 0 and vals["worst_samples"] == "47" and vals["level_now"] == "0"
+    # a sample ERROR between two periodic publications when the caller did not publish at once
+    th.offer("k", 2, 1.2, st(2, "fault"), 7.0)
+    th.offer("k", 0, 1.21, st(0, "ok"), 0.0)
+    out = th.take("k")
+    vals = dict(out[4])
+    assert out[0] == 2 and vals["level"] == "2" and vals["level_now"] == "0"
+    assert vals["worst_onset"] == repr(1.2) and vals["worst_peak"] == repr(7.0)
+    assert out[2] == "fault (now: ok)"
+
+
+@pytest.mark.parametrize("params, needle", [
+    ({"actuators": "left"}, "parameter 'actuators': expected a non-empty list"),
+    ({"actuators": ["a", "a"]}, "parameter 'actuators': names repeated"),
+    ({"actuators": ["a"], "b.motor_joint": "x"}, "parameter 'b.motor_joint': 'b' is not in actuators"),
+    ({"actuators": ["a"], "a.motorjoint": "x"}, "parameter 'a.motorjoint': unknown actuator setting"),
+    ({"actuators": ["a"], "a.command.type": "topic"}, "parameter 'a.command.type': expected one of"),
+    ({"actuators": ["a"], "a.command.type": "array"}, "parameter 'a.command.index': expected the index"),
+    ({"actuators": ["a"], "a.preset": "nope"}, "parameter 'a.preset': no estimator parameter file"),
+    ({"actuators": ["a"], "a.preset": "rotor"}, "rotor preset"),
+    ({"actuators": ["a"], "a.estimator.R": [1.0]}, "parameter 'a.estimator': R"),
+    ({"actuators": ["a"], "a.detector.position_sensor.C": -1.0}, "parameter 'a.detector': position_sensor.C"),
+    ({"actuators": ["a", "b"], "a.hardware_id": "x", "b.hardware_id": "x"}, "parameter 'b.hardware_id'"),
+])
+def test_parameter_errors_name_the_parameter(params, needle):
+    with pytest.raises(FleetConfigError) as e:
+        specs_from_params(params)
+    assert needle in str(e.value), str(e.value)
