@@ -74,13 +74,13 @@ def run_fleet(fleet, meas, cmds=None, arrays=None):
         if cmds is not None and fleet.commands.uses_joint_state:
             pairer.add_command(t_ns, fleet.commands.from_joint_state(cmds[k]), now=0.0)
         Y, why = fleet.measurements(m)
-        U_arr = fleet.commands.assemble()   # the array commands in force now
-        pairer.add_measurement(t_ns, (Y, why, U_arr), now=0.0)
-        for t, (Y, why, _), val, held in pairer.pop_ready(now=0.0):
-            U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)))
+        # the array command in force when the measurement arrives
+        pairer.add_measurement(t_ns, (Y, why, fleet.commands.snapshot()), now=0.0)
+        for t, (Y, why, arr), val, held in pairer.pop_ready(now=0.0):
+            U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)), arr)
             outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
-    for t, (Y, why, _), val, held in pairer.pop_ready(now=0.0, force=True):
-        U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)))
+    for t, (Y, why, arr), val, held in pairer.pop_ready(now=0.0, force=True):
+        U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)), arr)
         outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
     return outs
 

@@ -119,9 +119,14 @@ class CommandSet:
         self._arr = v
         self._arr_why = why
 
-    def assemble(self, js_values=None, js_why=None):
+    def snapshot(self):
+        """The array command in force now (kept with a measurement until it is paired)."""
+        return self._arr, self._arr_why
+
+    def assemble(self, js_values=None, js_why=None, arrays=None):
         """(U (N,), reasons (N,)) for one measurement: the paired JointState command's values
-        (``js_values``; None: no JointState command at or before it) and the array held now."""
+        (``js_values``; None: no JointState command at or before it) and the array command
+        in force when the measurement arrived (``arrays``, a :meth:`snapshot`; None: now)."""
         U = np.full(self.n, math.nan)
         why = [None] * self.n
         if len(self.js_slots):
@@ -133,7 +138,8 @@ class CommandSet:
                 for k, w in zip(self.js_slots, js_why):
                     why[k] = w
         if len(self.arr_slots):
-            U[self.arr_slots] = self._arr
-            for k, w in zip(self.arr_slots, self._arr_why):
+            arr, arr_why = self.snapshot() if arrays is None else arrays
+            U[self.arr_slots] = arr
+            for k, w in zip(self.arr_slots, arr_why):
                 why[k] = w
         return U, why
