@@ -222,7 +222,7 @@ def read_actuator_bag(path) -> ActuatorData:
         for need in (JOINT_STATES, SPEED_COMMAND):
             if need not in topics:
                 raise BagError(f"bag {path} has no {need} topic (topics: {sorted(topics)})")
-        meas, cmds, truth, scenario = [], [], [], None
+        meas, stream, truth, scenario = [], [], [], None
         try:
             for conn, t_bag, raw in reader.messages(connections=list(topics.values())):
                 msg = reader.deserialize(raw, conn.msgtype)
@@ -239,8 +239,9 @@ def read_actuator_bag(path) -> ActuatorData:
                 stamp = _ns(msg, t_bag)
                 if conn.topic == JOINT_STATES:
                     meas.append((stamp, _measurement(msg)))
+                    stream.append(("m", stamp, meas[-1][1]))
                 elif conn.topic == SPEED_COMMAND:
-                    cmds.append((stamp, _command(msg)))
+                    stream.append(("c", stamp, _command(msg)))
                 else:
                     truth.append((stamp, dict(zip(msg.name, np.asarray(msg.position, float)))))
         except BagError:
@@ -251,15 +252,7 @@ def read_actuator_bag(path) -> ActuatorData:
         reader.close()
     if not meas:
         raise BagError(f"bag {path}: {JOINT_STATES} has no messages")
-    meas.sort(key=lambda m: m[0])
-    cmds.sort(key=lambda m: m[0])
-    t_ns = np.array([m[0] for m in meas], np.int64)
-    Y = np.array([m[1] for m in meas], float)
-    cmd_t = np.array([c[0] for c in cmds], np.int64)
-    cmd_v = np.array([c[1] for c in cmds], float)
-    # pair each measurement with the command of the same or latest earlier stamp
-    idx = np.searchsorted(cmd_t, t_ns, side="right") - 1
-    n_ref = np.where(idx >= 0, cmd_v[np.clip(idx, 0, None)] if cmds else np.nan, np.nan)
+    t_ns, Y, n_ref = pair_bag_stream(path, stream, meas)
     t0 = int(t_ns[0])
     t = (t_ns - t0) / 1e9
     tr = {}
@@ -270,6 +263,36 @@ def read_actuator_bag(path) -> ActuatorData:
     flagged = ~np.all(np.isfinite(Y), axis=1)
     return ActuatorData(path=str(path), t=t, t0_ns=t0, n_m=Y[:, 0], s_m=Y[:, 1], n_ref=n_ref,
                         truth=tr, scenario=scenario, flagged=flagged)
+
+
+def pair_bag_stream(path, stream, meas, max_gap: float = 1.0):
+    """Pair a bag's measurements with its commands in the recorded order, through the
+    estimator node's :class:`~fdi_ros.pairing.StreamPairer` (online equals offline by
+    construction): each measurement gets the command of the same or latest earlier stamp of
+    its timeline (a malformed one holds the last valid one, none at all: NaN). Repeated,
+    out-of-order and off-timeline measurements are left out, as the node drops them; a bag
+    with more than one timeline (looped or concatenated) is refused. → (t_ns, Y, n_ref)."""
+    from ..pairing import PairingConfig, StreamPairer, pair_offline
+
+    ts = np.array(sorted(m[0] for m in meas), np.int64)
+    d = np.diff(ts)
+    d = d[d > 0]
+    T = float(np.median(d)) / 1e9 if d.size else 0.01
+    cfg = PairingConfig(sample_time=T, max_gap=max_gap)
+    items = [(kind, t, (v, bool(np.all(np.isfinite(v)))) if kind == "m" else v)
+             for kind, t, v in stream]
+    p = pair_offline(items, StreamPairer(cfg, valid=math.isfinite))
+    if len(p.starts) > 1:
+        jumps = ", ".join(f"{p.t_ns[p.starts[i - 1][0]] / 1e9:.3f} s -> {e / 1e9:.3f} s"
+                          for i, (_, e, _) in enumerate(p.starts[1:], 1))
+        raise BagError(f"bag {path}: {JOINT_STATES} has {len(p.starts)} timelines (stamps jump: "
+                       f"{jumps}; a looped or concatenated recording): evaluate each part alone")
+    if not p.t_ns:
+        raise BagError(f"bag {path}: no usable {JOINT_STATES} message ({p.counts})")
+    t_ns = np.array(p.t_ns, np.int64)
+    Y = np.array(p.values, float).reshape(len(t_ns), 2)
+    n_ref = np.array([math.nan if u is None else u for u in p.u], float)
+    return t_ns, Y, n_ref
 
 
 def _measurement(msg):
