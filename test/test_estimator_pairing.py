@@ -164,7 +164,7 @@ def test_any_order_of_the_two_streams_gives_the_offline_results(fresh, data, see
             events.append(cs[j])
             j += 1
     feed(node, events)
-    node._drain(force=True)          # the end of the streams (the timer would hold)
+    node._apply(node.pairer.flush())  # the end of the streams (the timer would hold)
     ck = [k for k in range(N) if k not in lost]
     Uoff = [U[max(c for c in ck if c <= k)] for k in range(N)]
     same(got, offline(node, t_ns, n_m, s_m, Uoff))
@@ -190,7 +190,7 @@ def test_late_command_replaces_the_provisional_one(fresh, data):
     finally:
         del node.ekf.set_input
     same(got, offline(node, t_ns, n_m, s_m, U))
-    assert calls and not node.pending and node.open is None
+    assert calls and not node.pending and node.pairer.open is None
     assert node.counts["commands_held"] == 0
 
 
@@ -232,6 +232,7 @@ def test_silent_command_stream_is_held_after_the_timeout(fresh, data):
     node, got = fresh
     t_ns, n_m, s_m, U = data
     node.p["pairing_timeout"] = 0.01
+    node._init_state()                 # the pairer takes its window from the parameters
     try:
         for k in range(50):
             node.on_measurement(meas(t_ns[k], n_m[k], s_m[k]))
@@ -240,7 +241,7 @@ def test_silent_command_stream_is_held_after_the_timeout(fresh, data):
         assert len(got) == 46 and len(node.pending) == 4   # 45 stepped, 46..49 wait
         time.sleep(0.03)
         node.on_pairing_timer()
-        assert len(got) == 50 and not node.pending and node.open is None
+        assert len(got) == 50 and not node.pending and node.pairer.open is None
         assert node.counts["commands_held"] == 5
     finally:
         node.p["pairing_timeout"] = 0.1

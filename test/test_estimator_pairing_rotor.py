@@ -96,7 +96,7 @@ def test_rotor_any_order_gives_the_offline_results(node, streams, reference, mon
                 j += 1
     for kind, m in events:
         (node.on_command if kind == "c" else node.on_measurement)(m)
-    node._drain(force=True)
+    node._apply(node.pairer.flush())
     got = pub.got
     assert node.counts["processed"] == K and node.counts["commands_held"] == 0
     assert len(got) == len(reference)
