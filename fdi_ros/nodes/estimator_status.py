@@ -21,7 +21,7 @@ PROBLEMS = ("rejected", "out_of_order", "duplicates", "commands_held", "no_comma
 #: the counters published, in order (old names kept for dashboards)
 COUNTERS = ("measurements", "processed", "rejected", "out_of_order", "duplicates",
             "time_jump_resets", "service_resets", "guard_trips", "commands_held", "no_command",
-            "future_stamps", "stale_stamps", "gaps", "missing_samples", "commands",
+            "future_stamps", "stale_stamps", "gaps", "missing_samples", "missing_in_jumps", "commands",
             "commands_stale", "commands_future", "commands_late", "commands_replaced")
 
 

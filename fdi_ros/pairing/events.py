@@ -28,10 +28,11 @@ COMMAND_REJECTS = ("commands_stale", "commands_future")
 def new_counters() -> dict:
     """The pairer's counters, all zero. Identity (``unaccounted`` = 0 at every moment):
     measurements = paired + Σ DROP_REASONS + waiting; and, for a stream whose only fault is
-    loss, sent = measurements + missing_samples."""
+    loss, sent = measurements + missing_samples (the stamps skipped by a gap, or by a forward
+    jump past max_gap: those also in ``missing_in_jumps``)."""
     c = dict(measurements=0, paired=0)
     c.update({k: 0 for k in DROP_REASONS})
-    c.update(gaps=0, missing_samples=0, time_jump_resets=0, commands=0, commands_held=0,
+    c.update(gaps=0, missing_samples=0, missing_in_jumps=0, time_jump_resets=0, commands=0, commands_held=0,
              commands_replaced=0, commands_late=0)
     c.update({k: 0 for k in COMMAND_REJECTS})
     return c

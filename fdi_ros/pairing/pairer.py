@@ -105,22 +105,21 @@ class StreamPairer:
                     self._accept_held()
             elif 0 < t_ns - last <= self._thr and valid:
                 run.append(e)
-                if len(run) >= self.cfg.confirm:
-                    self._change()
+                self._maybe_change(now)
                 return self.out
         kind = self._classify_m(t_ns)
         if self.m_cand and kind not in ("back", "ahead", "off"):
             self._drop_m_cand()                    # the stream is back: the candidates strayed
         if kind in ("start", "next"):
             self._accept(e)
+        elif not valid and kind != "gap":        # nothing usable, off the timeline: rejected
+            self._drop(e, "malformed", f"malformed measurement stamped {_s(t_ns)}, off the "
+                                       f"timeline (latest {_s(self.h_m or 0)})")
         elif kind == "dup":
             self._drop(e, "duplicates", f"repeated stamp {_s(t_ns)}")
         elif kind == "ooo":
             self._fill_gap(t_ns)
             self._drop(e, "out_of_order", f"out-of-order stamp {_s(t_ns)} after {_s(self.h_m)}")
-        elif not valid:
-            self._drop(e, "malformed", f"malformed measurement stamped {_s(t_ns)}, off the "
-                                       f"timeline (latest {_s(self.h_m or 0)})")
         elif kind == "gap":
             self.m_cand, self.m_kind = [e], "gap"
             self._agree()
@@ -160,14 +159,19 @@ class StreamPairer:
         if self.cmds.add(t_ns, u) == "replaced":
             c["commands_replaced"] += 1
         self._drain(now)
+        if self.m_cand:
+            self._maybe_change(now)
         return self.out
 
     def tick(self, now: float) -> list:
         """The clock: hold commands of a silent command stream, accept a gap's last sample."""
         self.out = []
         run = self.m_cand
-        if run and self.m_kind == "gap" and now - run[0][2] >= self.cfg.pairing_timeout:
-            self._accept_held()
+        if run and now - run[0][2] >= self.cfg.pairing_timeout:
+            if self.m_kind == "gap":
+                self._accept_held()
+            else:
+                self._maybe_change(now, force=True)
         if self.pending or self.open is not None:
             self._drain(now, check_timeout=True)
         return self.out
@@ -179,7 +183,9 @@ class StreamPairer:
             if self.m_kind == "gap":
                 self._accept_held()
             else:
-                self._drop_m_cand()
+                self._maybe_change(0.0, force=True)
+                if self.m_cand:
+                    self._drop_m_cand()
         self._drain(0.0, force=True)
         return self.out
 
@@ -220,6 +226,17 @@ class StreamPairer:
         else:
             self._change()
 
+    def _maybe_change(self, now, force=False):
+        """Measurements alone confirm a new timeline once ``confirm`` of them continue it;
+        the change waits while the old timeline's measurements still expect their commands
+        (a loop seam where the next loop's measurements come before the last commands), until
+        those arrive, the commands move too (``_agree``), ``pairing_timeout`` or the end."""
+        run = self.m_cand
+        if self.m_kind == "gap" or len(run) < self.cfg.confirm:
+            return
+        if force or (self.open is None and not self.pending) or len(run) > self.cfg.max_pending:
+            self._change()
+
     def _change(self):
         run, kind = self.m_cand, self.m_kind
         self.m_cand, self.m_kind = [], None
@@ -230,12 +247,16 @@ class StreamPairer:
         if cands and abs(cands[0][0] - run[0][0]) > self._thr:
             self._count_c_cand(cands, ckind)
             cands = []
-        old = self.h_m
-        self.counts["time_jump_resets"] += 1
+        old, c = self.h_m, self.counts
+        c["time_jump_resets"] += 1
+        if kind == "ahead" and old is not None:    # the stamps skipped are missing too
+            n = int(round((run[0][0] - old) / self._T)) - 1
+            c["missing_samples"] += n
+            c["missing_in_jumps"] += n
         self.reset(why={"back": "jump back", "ahead": "jump ahead"}.get(kind, "other timeline"))
-        text = (f"time jumped {'back' if kind == 'back' else 'ahead' if kind == 'ahead' else 'to'} "
-                f"{_s(run[0][0])}" + (f" from {_s(old)}" if old is not None else "")
-                + " on the measurements" + (" and the commands" if cands else "")
+        way = {"back": "back", "ahead": "ahead"}.get(kind, "to another timeline")
+        text = (f"time jumped {way}" + (f" from {_s(old)}" if old is not None else "")
+                + f" to {_s(run[0][0])} on the measurements" + (" and the commands" if cands else "")
                 + " (looped bag, new recording or clock jump): filter reset")
         self._note("jump", text)
         first = run[0][0]
