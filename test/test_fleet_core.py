@@ -5,7 +5,7 @@ actuator exactly the offline run of its own data (``fdi_ros.evaluation.runner.ru
 estimates, σ, NIS and every fault level bit for bit), for one and for three actuators on
 one stream, with the command from a JointState velocity by name and from a
 Float64MultiArray index; that a missing joint or a malformed message is an ERROR outcome
-with the reason (never an exception); the pairing rule; the status throttle; parameter
+with the reason (never an exception); the status throttle; parameter
 errors naming the parameter. Deterministic (fixed seeds), no ROS.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from fdi_ros.bagio.actuator_bag import read_actuator_bag
 from fdi_ros.evaluation.runner import run
 from fdi_ros.fleet.jointmap import JointMap
 from fdi_ros.fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
-from fdi_ros.fleet.pairing import StampPairer
+from fdi_ros.fleet.stream import FleetStream
 from fdi_ros.fleet.updater import StatusThrottle
 from fdi_ros.paramfile import bag_path
 
@@ -64,25 +64,17 @@ def arm_stream(datas, joints, seed=7):
 
 
 def run_fleet(fleet, meas, cmds=None, arrays=None):
-    """Every measurement through the pairer and the fleet, commands arriving first."""
-    pairer = StampPairer(0.1, 1000, int(0.5e9), enabled=fleet.commands.uses_joint_state)
+    """Every sample through the FleetStream (the node's glue): the array, the JointState
+    command, then the measurement of each stamp."""
+    fs = FleetStream(fleet)
     outs = []
     for k, m in enumerate(meas):
-        t_ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
         if arrays is not None:
-            fleet.commands.on_array(arrays[k])
+            fs.array(arrays[k])
         if cmds is not None and fleet.commands.uses_joint_state:
-            pairer.add_command(t_ns, fleet.commands.from_joint_state(cmds[k]), now=0.0)
-        Y, why = fleet.measurements(m)
-        # the array command in force when the measurement arrives
-        pairer.add_measurement(t_ns, (Y, why, fleet.commands.snapshot()), now=0.0)
-        for t, (Y, why, arr), val, held in pairer.pop_ready(now=0.0):
-            U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)), arr)
-            outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
-    for t, (Y, why, arr), val, held in pairer.pop_ready(now=0.0, force=True):
-        U, uwhy = fleet.commands.assemble(*(val if val is not None else (None, None)), arr)
-        outs.append((t, fleet.step(t, Y, why, U, uwhy, held)))
-    return outs
+            outs += fs.command(cmds[k], now=0.0)
+        outs += fs.measurement(m, now=0.0)
+    return outs + fs.flush()
 
 
 def assert_equals_offline(outs, k, spec, data):
@@ -197,25 +189,6 @@ def test_missing_joint_is_an_error_outcome_with_the_reason():
     outs = run_fleet(fleet2, meas[:5], cmds[:5], arrays=[np.zeros(10)] * 5)
     b = outs[-1][1][1]
     assert b.level == ERROR and b.problem.startswith("no joint 'no_such_joint' in joint_states name")
-
-
-def test_pairer_waits_for_the_command_of_the_stamp_and_holds_on_timeout():
-    p = StampPairer(0.1, 1000, int(0.5e9))
-    p.add_command(0, "u0", now=0.0)
-    p.add_measurement(10, "m10", now=0.0)
-    assert p.pop_ready(now=0.05, check_timeout=True) == []       # the command of 10 may come
-    p.add_command(10, "u10", now=0.06)
-    assert p.pop_ready(now=0.06) == [(10, "m10", "u10", False)]
-    p.add_measurement(20, "m20", now=0.07)
-    p.add_command(30, "u30", now=0.07)
-    assert p.pop_ready(now=0.07) == [(20, "m20", "u10", False)]  # latest earlier
-    p.add_measurement(40, "m40", now=0.08)
-    assert p.pop_ready(now=0.1, check_timeout=True) == []
-    assert p.pop_ready(now=0.2, check_timeout=True) == [(40, "m40", "u30", True)]
-    assert p.held == 1
-    q = StampPairer(0.1, 1000, int(0.5e9))
-    q.add_measurement(5, "m", now=0.0)
-    assert q.pop_ready(now=0.0, force=True) == [(5, "m", None, True)]   # no command at all
 
 
 def test_throttle_publishes_a_one_sample_alarm_at_once_and_at_the_period():

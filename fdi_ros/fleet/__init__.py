@@ -10,8 +10,8 @@ the single-actuator nodes run, so that one process watches a whole arm:
   the reason when a joint is missing or a message is malformed;
 - :mod:`.commands`: where an actuator's speed command n_ref comes from (a JointState
   velocity by joint name, or an index in a Float64MultiArray);
-- :mod:`.pairing`: measurements paired with the command of the same or latest earlier stamp
-  (the offline rule), behind a small interface;
+- :mod:`.stream`: the messages in, paired by the project's ``fdi_ros.pairing.StreamPairer``
+  (the same pairing as the single-actuator estimator and the offline reader);
 - :mod:`.monitor`: the actuator specifications (from flat ROS-style parameters) and the
   :class:`~.monitor.Fleet` that steps N filters and detectors per sample;
 - :mod:`.updater`: diagnostic_updater-style publication of statuses (a period, at once on a

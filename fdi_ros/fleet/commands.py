@@ -5,7 +5,7 @@ Two kinds of command stream are common on a robot:
 - a stamped ``sensor_msgs/JointState`` whose ``velocity`` carries the speed command of
   each joint by name (the shipped bags: ``actuator/speed_command``, joint ``motor``);
   :class:`JointStateCommand`. Its commands are paired with the measurements by stamp (the
-  command of the same or latest earlier stamp, as offline; :mod:`.pairing`).
+  command of the same or latest earlier stamp, as offline; :mod:`.stream`).
 - a ``std_msgs/Float64MultiArray`` (what ros2_control's forward command controllers take,
   e.g. ``/forward_velocity_controller/commands``), one value per joint by position;
   :class:`ArrayCommand`. The message has no header, so it carries no stamp: the command in

@@ -235,6 +235,9 @@ class _Actuator:
     counts: dict = field(default_factory=lambda: dict(processed=0, rejected=0, commands_held=0,
                                                      no_command=0, restarts=0))
     last_problem: str = ""
+    u_before: float | None = None   # the held command before the current step
+    u_prov: float | None = None     # the provisional command the current step stored
+    stepped: bool = False           # the current step was accepted by the filter
 
 
 class Fleet:
@@ -259,13 +262,14 @@ class Fleet:
         self.commands = CommandSet([s.command for s in self.specs])
         self.alpha = np.array([u.alpha for u in self.units])
 
-    def reset(self) -> None:
-        """Every filter and detector restarts (a new timeline, a reset service)."""
+    def reset(self, epoch_ns: int | None = None) -> None:
+        """Every filter and detector restarts (a new timeline from ``epoch_ns``, a reset)."""
         for u in self.units:
             u.ekf.reset()
             u.det.reset()
-            u.epoch_ns = None
-            u.u_last = None
+            u.epoch_ns = epoch_ns
+            u.u_last = u.u_before = u.u_prov = None
+            u.stepped = False
 
     def measurements(self, msg):
         """(Y (N, 2) = [n_m, s_m/α] per actuator, NaN where unusable; reasons (N,): None or
@@ -276,9 +280,12 @@ class Fleet:
         reasons = [why[2 * k] or why[2 * k + 1] for k in range(self.n)]
         return Y, reasons
 
-    def step(self, t_ns: int, Y, ywhy, U, uwhy, held: bool = False):
-        """Step every actuator with its row of ``Y`` and its command ``U[k]`` (NaN: hold the
-        last valid one; ``uwhy[k]`` the reason it is missing); returns N :class:`Outcome`."""
+    def step(self, t_ns: int, Y, ywhy, U, uwhy):
+        """Step every actuator with its row of ``Y`` and its (provisional) command ``U[k]``
+        (NaN: hold the last valid one; ``uwhy[k]`` the reason it is missing); returns N
+        :class:`Outcome`. The command only matters from the next step on (the prediction
+        over (t_{k-1}, t_k] uses the one stored at t_{k-1}); :meth:`finalize` replaces it
+        once the command of t_k is final, so the filters end up exactly as offline."""
         from ..estimation.ekf import RejectedSample, TimeGap
 
         out = []
@@ -287,26 +294,29 @@ class Fleet:
             if a.epoch_ns is None:          # the filter time counts from the first measurement
                 a.epoch_ns = t_ns
             c = a.counts
+            a.stepped = False
+            a.u_before = a.u_last
             u = Ul[k]
-            was_held = held
+            held = False
             if not math.isfinite(u):         # a missing command: the last valid one is held
                 if a.u_last is None:
                     c["no_command"] += 1
                     c["rejected"] += 1
                     a.last_problem = uwhy[k] or "no valid speed command yet"
+                    a.u_prov = None
                     out.append(Outcome(k, math.nan, None, None, a.last_problem, WARN))
                     continue
                 u = a.u_last
-                was_held = True
+                held = True
                 c["commands_held"] += 1
-            a.u_last = u
+            a.u_last = a.u_prov = u
             why = ywhy[k]
             if why is not None:
                 c["rejected"] += 1
                 a.last_problem = why
                 # a joint that is not there or a malformed message will not fix itself
                 lvl = ERROR if (why.startswith("no joint") or " values for " in why) else WARN
-                out.append(Outcome(k, math.nan, None, None, why, lvl, was_held))
+                out.append(Outcome(k, math.nan, None, None, why, lvl, held))
                 continue
             t = (t_ns - a.epoch_ns) / 1e9
             try:
@@ -324,16 +334,36 @@ class Fleet:
                 except RejectedSample as e2:
                     c["rejected"] += 1
                     a.last_problem = str(e2)
-                    out.append(Outcome(k, t, None, None, str(e2), WARN, was_held))
+                    out.append(Outcome(k, t, None, None, str(e2), WARN, held))
                     continue
             except RejectedSample as e:
                 c["rejected"] += 1
                 a.last_problem = str(e)
-                out.append(Outcome(k, t, None, None, str(e), WARN, was_held))
+                out.append(Outcome(k, t, None, None, str(e), WARN, held))
                 continue
+            a.stepped = True
             if r.reset:
                 a.det.reset()
             c["processed"] += 1
             est = dict(zip(r.names, zip(r.z.tolist(), r.sigma.tolist())))
-            out.append(Outcome(k, t, a.det.step(t, est, r.nis), r, "", OK, was_held))
+            out.append(Outcome(k, t, a.det.step(t, est, r.nis), r, "", OK, held))
         return out
+
+    def finalize(self, U) -> None:
+        """The commands of the last step are final (``U``, NaN where missing): each
+        actuator's held command becomes the final one, and a filter that stored a different
+        provisional command gets the final one (``ParameterEKF.set_input``)."""
+        from ..estimation.ekf import RejectedSample
+
+        for k, u in enumerate(U.tolist()):
+            a = self.units[k]
+            if not math.isfinite(u):
+                u = a.u_before
+                if u is None:
+                    continue
+            a.u_last = u
+            if a.stepped and u != a.u_prov:
+                try:
+                    a.ekf.set_input(np.array([u]))
+                except RejectedSample as e:       # pragma: no cover (u is finite)
+                    a.last_problem = f"final command not usable ({e}): the provisional one is kept"
