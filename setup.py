@@ -52,6 +52,7 @@ setup(
             "estimator = fdi_ros.nodes.estimator:main",
             "detector = fdi_ros.nodes.detector:main",
             "pair = fdi_ros.nodes.pair:main",
+            "fleet = fdi_ros.nodes.fleet:main",
         ],
     },
 )

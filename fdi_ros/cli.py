@@ -15,6 +15,7 @@ COMMANDS = {
     "estimator": ("nodes", "estimator", "EKF parameter estimator node"),
     "detector": ("nodes", "detector", "fault detector node publishing /diagnostics"),
     "pair": ("nodes", "pair", "estimator + detector composed in one process (one executor)"),
+    "fleet": ("nodes", "fleet", "N actuators from one JointState stream in one process"),
     "monitor": ("nodes", "monitor", "replay a bag through estimator and detector and print diagnostics"),
     # offline tools (fdi_ros.tools)
     "eval": ("tools", "eval", "evaluate estimator + detector on bags (offline)"),

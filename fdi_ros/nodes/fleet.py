@@ -1,0 +1,291 @@
+"""The ``fleet`` node: N actuators monitored from one JointState stream in one process.
+
+A thin adapter around :mod:`fdi_ros.fleet` (docs/FLEET.md). Parameters: ``actuators``
+(names; default one actuator ``actuator`` on the shipped bags' joints), per actuator
+``<name>.motor_joint`` / ``.servo_joint`` (the joints whose velocity is n_m and whose
+position is s_m), ``<name>.command.type`` (``joint_state``: ``.command.joint``'s velocity in
+the JointState on ``command_topic``; ``array``: ``.command.index`` in the
+``std_msgs/Float64MultiArray`` on ``command_array_topic``), ``<name>.hardware_id``,
+``<name>.preset`` + ``<name>.estimator.*`` (estimator YAML keys) and
+``<name>.detector_preset`` + ``<name>.detector.*`` (detector YAML keys), plus the node-level
+keys of ``NODE_PARAMS``. Every measurement is parsed from its CDR bytes once
+(``adapters.parse_joint_state``), paired with its command (``fdi_ros.pairing``), and steps
+every actuator's filter and detector; per sample one ``DiagnosticArray`` on
+``status_topic`` (``fdi/status``, stamped with the measurement) carries every actuator's
+fault statuses (and a ``filter`` status for an actuator whose sample was rejected, with the
+reason). ``/diagnostics`` gets every status the diagnostic_updater way
+(:class:`fdi_ros.fleet.updater.StatusThrottle`): each ``diagnostics_period`` of the node
+clock and at once on a level change, with the worst level since the previous publication,
+stamped with the node clock; STALE when no measurement came for ``stale_timeout``. Status
+names ``"<node>: <actuator> <fault label>"`` and ``"<node>: <actuator> filter"``,
+``hardware_id`` per actuator.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from ._common import StartupError, all_params, fnum, run_node, status_prefix
+from .cdr import encode_array
+
+PROG = "fleet"
+
+#: node-level parameters: (default, description); all read at start-up only
+NODE_PARAMS = {
+    "joint_states_topic": ("actuator/joint_states", "sensor_msgs/JointState with every joint"),
+    "command_topic": ("actuator/speed_command", "sensor_msgs/JointState speed commands "
+                      "(velocity by joint name; actuators with command.type joint_state)"),
+    "command_array_topic": ("commands", "std_msgs/Float64MultiArray speed commands "
+                            "(actuators with command.type array, by index)"),
+    "status_topic": ("fdi/status", "every sample's statuses of every actuator"),
+    "diagnostics_topic": ("/diagnostics", "statuses at diagnostics_period and on level changes"),
+    "diagnostics_period": (1.0, "seconds of the node clock between /diagnostics publications"),
+    "stale_timeout": (1.0, "seconds without a measurement after which statuses are STALE"),
+    "pairing_timeout": (0.1, "seconds of command silence after which the last command is held"),
+    "time_jump_threshold": (0.5, "a stamp this far back (s) starts a new timeline"),
+    "qos_depth": (1000, "queue depth of every subscription and publisher"),
+    "publish_status": (True, "publish the per-sample status_topic"),
+    "executor": ("lean", "lean (one rcl wait set) or single (rclpy's executor)"),
+}
+
+
+def _check(p):
+    for k in ("joint_states_topic", "command_topic", "command_array_topic", "status_topic",
+              "diagnostics_topic"):
+        if not isinstance(p[k], str) or not p[k]:
+            raise StartupError(f"parameter '{k}': expected a non-empty topic name, got {p[k]!r}")
+    for k in ("diagnostics_period", "stale_timeout", "pairing_timeout", "time_jump_threshold"):
+        v = p[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v)):
+            raise StartupError(f"parameter '{k}': expected a number > 0 (seconds), got {v!r}")
+        p[k] = float(v)
+    v = p["qos_depth"]
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
+    if not isinstance(p["publish_status"], bool):
+        raise StartupError(f"parameter 'publish_status': expected true or false, got {p['publish_status']!r}")
+    if p["executor"] not in ("lean", "single"):
+        raise StartupError(f"parameter 'executor': expected lean or single, got {p['executor']!r}")
+
+
+def _bound(rule, s):
+    """The alarm level on the estimate's own scale (as the detector node reports it)."""
+    if rule.rule == "load_baseline" and math.isfinite(s.bound):
+        return s.bound
+    return s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
+
+
+class Formatter:
+    """Status tuples (``nodes.cdr.encode_array``'s form) of the fleet's outcomes."""
+
+    def __init__(self, prefix, fleet):
+        self.fleet = fleet
+        self.names = []
+        for u in fleet.units:
+            rules = {}
+            for r in u.det.rules:
+                rules.setdefault(r.fault, r)
+            self.names.append(({f: (f"{prefix}: {u.spec.name} {r.label}", r) for f, r in rules.items()},
+                               f"{prefix}: {u.spec.name} filter", u.spec.hardware_id))
+        #: the filter status of an accepted sample (its counters are added when published)
+        self.ok = [(0, fname, "filtering", hw, [("level", "0")]) for _, fname, hw in self.names]
+
+    def fault(self, k, s):
+        names, _, hw = self.names[k]
+        name, rule = names[s.fault]
+        ep = self.fleet.units[k].epoch_ns or 0
+        onset = math.nan if s.onset is None else ep / 1e9 + s.onset
+        return (s.level, name, s.message, hw,
+                [("estimate", repr(s.estimate)), ("sigma", repr(s.sigma)),
+                 ("threshold", repr(float(_bound(rule, s)))), ("statistic", repr(s.statistic)),
+                 ("statistic_threshold", repr(s.threshold)), ("level", str(s.level)),
+                 ("onset", repr(onset)), ("param", s.param), ("rule", rule.rule)])
+
+    def filter(self, k, level, message):
+        _, name, hw = self.names[k]
+        return (level, name, message, hw, [("level", str(level))])
+
+
+def _node_class():
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos_overriding_options import QoSOverridingOptions
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from ..fleet.monitor import ERROR, OK, STALE, Fleet, FleetConfigError, specs_from_params
+    from ..fleet.stream import FleetStream
+    from ..fleet.updater import StatusThrottle
+    from .adapters import parse_joint_state
+
+    class FleetNode(Node):
+        def __init__(self, argv=None):
+            super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
+            p = {}
+            for k, (default, desc) in NODE_PARAMS.items():
+                if not self.has_parameter(k):
+                    self.declare_parameter(k, default, ParameterDescriptor(
+                        description=desc, read_only=True, dynamic_typing=True))
+                p[k] = self.get_parameter(k).value
+            _check(p)
+            self.p = p
+            try:
+                specs = specs_from_params(all_params(self, exclude=NODE_PARAMS))
+                self.fleet = Fleet(specs)
+            except FleetConfigError as e:
+                raise StartupError(str(e)) from None
+            self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
+                                      p["qos_depth"])
+            self.fmt = Formatter(status_prefix(self), self.fleet)
+            self.throttle = StatusThrottle(p["diagnostics_period"])
+            qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+            over = QoSOverridingOptions.with_default_policies()
+            self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
+            self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
+
+            def js(buf):
+                m = parse_joint_state(buf)
+                return m if m is not None else deserialize_message(bytes(buf), JointState)
+            self._js = js
+            self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
+                                                     self.on_measurement, qos, raw=True,
+                                                     qos_overriding_options=over)
+            cs = self.fleet.commands
+            self.cmd_sub = self.arr_sub = None
+            if cs.uses_joint_state:
+                self.cmd_sub = self.create_subscription(JointState, p["command_topic"],
+                                                        self.on_command, qos, raw=True,
+                                                        qos_overriding_options=over)
+            if cs.uses_array:
+                self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
+                                                        self.on_array, qos,
+                                                        qos_overriding_options=over)
+            self.last_rx = None              # node clock of the latest measurement
+            self.stale = False
+            self.n_samples = 0
+            self._warned = {}
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
+            self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
+            self.executor_kind = p["executor"]
+            self.get_logger().info(
+                f"{self.fleet.n} actuator(s) "
+                + ", ".join(f"{s.name} (n_m {s.motor_joint}, s_m {s.servo_joint}, n_ref "
+                            f"{s.command.describe()}, {s.preset})" for s in specs)
+                + f" from {p['joint_states_topic']}")
+
+        def _warn(self, key, text, period=2.0):
+            now = time.monotonic()
+            if now - self._warned.get(key, -1e9) >= period:
+                if len(self._warned) > 200:
+                    self._warned.clear()
+                self._warned[key] = now
+                self.get_logger().warning(text)
+
+        # ------------------------------------------------------------ input
+        def on_measurement(self, buf):
+            self.last_rx = self.get_clock().now()
+            self._handle(self.stream.measurement(self._js(buf), time.monotonic()))
+
+        def on_command(self, buf):
+            self._handle(self.stream.command(self._js(buf), time.monotonic()))
+
+        def on_array(self, msg):
+            self.stream.array(msg.data)
+
+        def on_pairing_timer(self):
+            self._handle(self.stream.tick(time.monotonic()))
+
+        # ------------------------------------------------------------ output
+        def _handle(self, samples):
+            notes = self.stream.notes
+            if notes:
+                for key, text in notes:
+                    self._warn(key, text)
+                notes.clear()
+            if not samples:
+                return
+            fmt, th = self.fmt, self.throttle
+            now_pub = []
+            for t_ns, outcomes in samples:
+                self.n_samples += 1
+                sts = []
+                ts = t_ns / 1e9
+                for oc in outcomes:
+                    k = oc.index
+                    if oc.statuses is None:
+                        f = fmt.filter(k, oc.level, oc.problem)
+                        sts.append(f)
+                        if th.offer((k, ""), oc.level, ts, f):
+                            now_pub.append((k, ""))
+                        if oc.level >= ERROR:
+                            self._warn(f"rej{k}", f"{self.fleet.specs[k].name}: {oc.problem}")
+                        continue
+                    if th.offer((k, ""), OK, ts, fmt.ok[k]):
+                        now_pub.append((k, ""))
+                    for s in oc.statuses:
+                        f = fmt.fault(k, s)
+                        sts.append(f)
+                        if th.offer((k, s.fault), s.level, ts, f, s.statistic):
+                            now_pub.append((k, s.fault))
+                if self.p["publish_status"]:
+                    sec, nsec = divmod(t_ns, 1_000_000_000)
+                    self.status_pub.publish(encode_array(sec, nsec, sts))
+            self.stale = False
+            if now_pub:
+                self._publish_diag(now_pub)
+
+        def _publish_diag(self, keys):
+            sts = []
+            for key in keys:
+                st = self.throttle.take(key)
+                if st is None:
+                    continue
+                if key[1] == "":                       # a filter status: the counters now
+                    c = self.fleet.units[key[0]].counts
+                    st = st[:4] + (st[4] + [(n, str(v)) for n, v in c.items()],)
+                sts.append(st)
+            if sts:
+                now = self.get_clock().now().nanoseconds
+                sec, nsec = divmod(now, 1_000_000_000)
+                self.diag_pub.publish(encode_array(sec, nsec, sts))
+
+        def on_diag_timer(self):
+            now = self.get_clock().now()
+            if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
+                if not self.stale:
+                    self.stale = True
+                    text = ("no measurement received yet" if self.last_rx is None else
+                            f"no measurement for {self.p['stale_timeout']:g} s")
+                    if self.last_rx is not None:
+                        self.get_logger().warning(f"{text}: statuses STALE")
+                    ts = now.nanoseconds / 1e9
+                    keys = []
+                    for k, (names, fname, hw) in enumerate(self.fmt.names):
+                        for fault, (name, _r) in names.items():
+                            self.throttle.offer((k, fault), STALE, ts, (STALE, name, text, hw, [("level", "3")]))
+                            keys.append((k, fault))
+                        self.throttle.offer((k, ""), STALE, ts, (STALE, fname, text, hw, [("level", "3")]))
+                        keys.append((k, ""))
+                    self._publish_diag(keys)
+                    self.throttle.due(now.nanoseconds / 1e9)
+                    return
+            if self.throttle.due(now.nanoseconds / 1e9):
+                self._publish_diag(self.throttle.keys())
+
+    return FleetNode
+
+
+def main(args=None) -> int:
+    argv = list(sys.argv[1:] if args is None else args)
+    return run_node(PROG, argv, lambda: _node_class()(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,171 @@
+"""Launch-free test of the ``fleet`` node: N actuators from one shuffled 7-joint JointState.
+
+The node runs as a subprocess (``fdi fleet``) in the test's own ROS domain. An in-process
+publisher sends, per sample, a 7-joint speed-command JointState and a 7-joint measurement
+JointState whose names are shuffled in every message; three actuators carry the shipped
+bags set1, set3 and set4 on different joints, a fourth names a joint that is not there.
+Checked: every sample's status of each of the three equals the offline run of its bag
+(``fdi_ros.evaluation.runner.run``: level, estimate and σ bit for bit, ``repr`` round trip),
+the fourth is an ERROR ``filter`` status naming the missing joint (on the per-sample topic
+and on /diagnostics), the node keeps running, /diagnostics carries one status per actuator
+and fault with the actuator's hardware_id, and a bad parameter is a one-line error.
+All waits are on conditions with timeouts.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from fdi_ros.bagio.actuator_bag import read_actuator_bag  # noqa: E402
+from fdi_ros.evaluation.runner import run  # noqa: E402
+from fdi_ros.fleet.monitor import specs_from_params  # noqa: E402
+from fdi_ros.nodes.harness import Listener, NodeProcess, status_values, write_params_file  # noqa: E402
+from fdi_ros.paramfile import bag_path  # noqa: E402
+
+pytestmark = pytest.mark.timeout(240)
+
+ARM = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper"]
+BAGS = ["set1", "set3", "set4"]
+JOINTS = [("shoulder_pan", "shoulder_lift"), ("wrist_1", "elbow"), ("gripper", "wrist_3")]
+NAMES = ["base", "wrist", "tool"]
+
+
+def _params():
+    p = {"actuators": NAMES + ["ghost"], "diagnostics_period": 0.5,
+         "pairing_timeout": 1.0,   # every sample has its command (no holding under CPU load)
+         "joint_states_topic": "arm/joint_states", "command_topic": "arm/speed_command"}
+    for a, (m, s) in zip(NAMES, JOINTS):
+        p.update({f"{a}.motor_joint": m, f"{a}.servo_joint": s, f"{a}.command.joint": m})
+    p.update({"ghost.motor_joint": "elbow", "ghost.servo_joint": "no_such_joint",
+              "ghost.command.joint": "elbow"})
+    return p
+
+
+class Publisher:
+    def __init__(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("arm_sim", context=self.ctx)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
+        self.JS = JointState
+        self.meas = self.node.create_publisher(JointState, "arm/joint_states", qos)
+        self.cmd = self.node.create_publisher(JointState, "arm/speed_command", qos)
+
+    def msg(self, t_ns, names, pos, vel):
+        m = self.JS()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+        m.name = list(names)
+        m.position = [float(x) for x in pos]
+        m.velocity = [float(x) for x in vel]
+        return m
+
+    def close(self):
+        import rclpy
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def _wait(pred, timeout, what):
+    import time
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise TimeoutError(f"timed out waiting for {what}")
+
+
+def test_fleet_node_three_actuators_equal_offline_and_a_missing_joint(ros_env, tmp_path):
+    try:
+        datas = [read_actuator_bag(bag_path(b)) for b in BAGS]
+    except FileNotFoundError:
+        pytest.skip("shipped bags not present (run 'fdi make-bags')")
+    params = _params()
+    pfile = write_params_file(tmp_path / "fleet.yaml", {"fleet": params})
+    specs = specs_from_params({k: v for k, v in params.items() if "." in k or k == "actuators"})
+    ref = []
+    for s, d in zip(specs, datas):
+        rr = run(d, s.config, s.make()[1].rules)
+        ref.append(rr)
+    lis = Listener(estimate_topics=["fdi/status"])
+    pub = Publisher()
+    node = NodeProcess("fleet", ["--params-file", str(pfile)], env=ros_env, log_dir=tmp_path)
+    try:
+        _wait(lambda: pub.meas.get_subscription_count() >= 1 and pub.cmd.get_subscription_count() >= 1
+              and lis.est_subs["fdi/status"].get_publisher_count() >= 1 or node.poll() is not None,
+              60, "the fleet node's subscriptions")
+        assert node.poll() is None, node.output()
+        rng = np.random.default_rng(11)
+        K = len(datas[0].t)
+        for k in range(K):
+            t_ns = int(round(datas[0].t[k] * 1e9))
+            pos = {j: float(rng.normal()) for j in ARM}
+            vel = {j: float(rng.normal()) for j in ARM}
+            cvel = {j: float(rng.normal()) for j in ARM}
+            for d, (m, s) in zip(datas, JOINTS):
+                vel[m], pos[s], cvel[m] = float(d.n_m[k]), float(d.s_m[k]), float(d.n_ref[k])
+            order = list(rng.permutation(ARM))
+            pub.cmd.publish(pub.msg(t_ns, order, [], [cvel[j] for j in order]))
+            order = list(rng.permutation(ARM))
+            pub.meas.publish(pub.msg(t_ns, order, [pos[j] for j in order], [vel[j] for j in order]))
+        got = lambda: len(lis.estimates["fdi/status"]) >= K or node.poll() is not None  # noqa: E731
+        try:
+            lis.wait_for(got, 90, f"{K} fdi/status messages")
+        except TimeoutError as e:
+            raise AssertionError(f"{e}: got {len(lis.estimates['fdi/status'])}; node log: "
+                                 f"{node.output()[-3000:]}") from None
+        per = lis.estimates["fdi/status"]
+        assert node.poll() is None and len(per) == K, node.output()[-3000:]
+        for k, (_, msg) in enumerate(per):
+            by = {s.name: s for s in msg.status}
+            for a, rr in zip(NAMES, ref):
+                for f, label in (("actuator_current", "actuator current"),
+                                 ("position_sensor", "position sensor")):
+                    s = by[f"fleet: {a} {label}"]
+                    v = status_values(s)
+                    i = rr.names.index(rr.params[f])
+                    assert s.level[0] == rr.level[f][k], (k, a, f)
+                    assert float(v["estimate"]) == rr.z[k, i], (k, a, f)
+                    assert float(v["sigma"]) == rr.sigma[k, i], (k, a, f)
+                    assert s.hardware_id == a
+            g = by["fleet: ghost filter"]
+            assert g.level[0] == 2 and "no joint 'no_such_joint'" in g.message
+        # /diagnostics: one status per actuator and fault (plus the filters), the ghost ERROR
+        names = {f"fleet: {a} {x}" for a in NAMES for x in ("actuator current", "position sensor", "filter")}
+
+        def diag_names():
+            return {s.name for _, _, s in lis.statuses("fleet: ")}
+        lis.wait_for(lambda: names <= diag_names(), 30, "every status on /diagnostics")
+        ghost = [s for _, _, s in lis.statuses("fleet: ghost filter")]
+        assert any(s.level[0] == 2 and "no_such_joint" in s.message and s.hardware_id == "ghost"
+                   for s in ghost)
+        # set3's sensor fault: the ERROR reached /diagnostics as the worst level
+        assert any(s.level[0] == 2 for _, _, s in lis.statuses("fleet: wrist position sensor"))
+        assert node.poll() is None, node.output()
+    finally:
+        rc = node.stop()
+        pub.close()
+        lis.close()
+    assert rc == 0, node.output()
+
+
+def test_fleet_bad_parameter_is_one_line(ros_env, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "fdi_ros.cli", "fleet", "--ros-args", "-p",
+                        "actuators:=[a]", "-p", "a.command.type:=topic"], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert err[-1].startswith("fleet: error: parameter 'a.command.type': expected one of"), p.stderr
+    assert "Traceback" not in p.stderr
