@@ -23,7 +23,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 CLK = os.sysconf("SC_CLK_TCK")
 

@@ -26,7 +26,7 @@ import math
 import sys
 import time
 
-from ._common import StartupError, all_params, fnum, run_node, status_prefix
+from ._common import StartupError, all_params, run_node, status_prefix
 from .cdr import encode_array
 
 PROG = "fleet"
