@@ -63,8 +63,8 @@ def main(argv=None):
     ap.add_argument("--verbose", action="store_true")
     a = ap.parse_args(argv)
     sets = [int(x) for x in a.sets.split(",")]
-    purpose = "calibration" if a.calibrate else "evaluation"
     seed0 = a.seed0 if a.seed0 is not None else (10000 if a.calibrate else 20000)
+    purpose = "calibration" if seed0 < shift.EVALUATION_SEED0 else "evaluation"
     jobs = [(a.est, a.det, s, seed0 + i, a.duration, a.family, purpose, a.calibrate)
             for s in sets for i in range(a.runs)]
     t0 = time.time()

@@ -1,0 +1,45 @@
+# Detector for continuous operation on ekf_nl_shift (issue 15; docs/CONTINUOUS_DESIGN.md).
+# actuator_current: the shipped `load_baseline` rule (ekf_nl's detector) on the no-decay f_a. position_sensor: the `level` rule (|f_s| > C in rad; sigma(f_s)
+# grows over long runs, so a C*sigma bound would rise to the small fault's size).
+# C values: the largest fault-free statistic over the calibration shift runs x 1.1
+# (bench/shift_probe.py --calibrate; figures in docs/CONTINUOUS_DESIGN.md).
+/**/detector:
+  ros__parameters:
+    hardware_id: industrial_actuator
+    stale_timeout: 1.0
+    faults:
+    - actuator_current
+    - position_sensor
+    actuator_current:
+      param: f_a
+      label: actuator current
+      unit: A
+      rule: load_baseline
+      on_count: 2
+      off_count: 3
+      warn_fraction: 0.8
+      C: 0.9288
+      direction: 1
+      hold: 3
+      step_gate_param: n_f
+      step_gate: 20.0
+      step_hold: 5
+      tau: 0.2
+      load_margin: 1.0
+      load_clear: 0.5
+      nis_gate: 20.0
+      warmup: 0.1
+    position_sensor:
+      param: f_s
+      label: position sensor
+      unit: rad
+      rule: level
+      tau: 1.0
+      direction: 0
+      C: 0.0066
+      on_count: 2
+      off_count: 2
+      warn_fraction: 0.8
+      hold: 3
+      nis_gate: 40.0
+      warmup: 0.1
