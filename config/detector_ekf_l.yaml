@@ -28,6 +28,7 @@
       load_clear: 0.5
       nis_gate: 20.0
       warmup: 0.1
+      ambiguous_load: 15.0
     position_sensor:
       param: f_s
       label: position sensor

@@ -36,7 +36,7 @@
       rule: level
       tau: 1.0
       direction: 0
-      C: 0.0066
+      C: 0.0067
       on_count: 2
       off_count: 2
       warn_fraction: 0.8

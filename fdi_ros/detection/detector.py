@@ -33,31 +33,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   fault's size, and f̂_s itself wanders by up to ≈ 10 mrad without a fault (measured on
   shift runs), slowly; a sensor offset is a change within 0.2 s, and its removal returns
   θ̂ to the baseline, so the alarm clears and the sensor returns to OK.
-- ``ledger`` (continuous operation, issue 15; in the parameter's units, ``direction`` ±1):
-  an event ledger on the *steps* of θ̂. Measured on shift runs of the no-decay EKF-NL:
-  the settled step of f̂_a at a load's onset, at its removal and at a current fault's onset
-  and end is the true step to ≈ ±10 % (p5–p95), while the *level* of f̂_a wanders by ≈ 1 A
-  between events (the f̂_a / i2 split, ACTUATOR.md). So levels are never compared across
-  an event; every event is classified by its settled step and what the ledger holds:
-  - ``ref`` is the level θ̂ would have without a current fault (loads included); the fault
-    statistic is ``x = direction·(θ̂ − ref)`` and the alarm is ``x > C``. Between events
-    ``ref`` follows θ̂ with time constant ``tau`` (the slow wander).
-  - An event starts when θ̂ leaves the level the ledger expects by more than ``trig``;
-    after ``settle`` samples its step d (mean of the last ``window`` estimates minus the
-    expected level) is classified: a drop is a load's onset (it joins the ledger) or, in
-    alarm, the fault's end; a rise with no load open is a fault (x = d); a rise with a load
-    of depth D open is its removal when ``|d − D| ≤ match·D + load_margin/2`` (``ref``
-    re-anchored to the new level: the wander is absorbed), a fault beside the load when
-    smaller (x = d), the removal plus a fault when larger (x = d − D). Steps below
-    ``load_margin`` (a reference move's transient) are absorbed into ``ref``.
-  - While a load is open and its event is not settled, x is 0 (a removal and a fault look
-    alike until the step has settled); a rise with no load open alarms at once.
-  - A load open longer than ``load_memory`` s is forgotten (nothing latches over hours).
-  - The status values carry the evidence: the last event's classification, its step d, the
-    open load depth D and the match |d − D|/D.
-  It needs a no-decay estimate of θ (``ekf_nl_shift``): a decay moves the level during
-  a load and breaks the step balance.
-- ``ambiguous_load`` (``threshold``, ``load_baseline``, ``ledger``; the factor N·Kq in N·m
+- ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
   per unit of θ, 0 = off): for a plant where a load step and a current step are the same
   signal (the rigid set 1): an alarm is reported as "actuator current or load: ambiguous"
   at WARN, with both candidates (f_a in A, Q_l = −factor·f_a in N·m) in the status values.
@@ -99,7 +75,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "ledger")
+RULES = ("threshold", "cusum", "rebase", "load_baseline", "level")
 
 
 class DetectorConfigError(ValueError):
@@ -129,12 +105,6 @@ class FaultRule:
     step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
     load_margin: float = 1.0   # load_baseline: drop below the baseline that means a load [param units]
     load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
-    trig: float = 0.5          # ledger: deviation from the expected level that starts an event [param units]
-    settle: int = 5            # ledger: samples after an event's start at which its step is classified
-    window: int = 3            # ledger: estimates averaged for the settled level
-    match: float = 0.3         # ledger: relative tolerance of a removal's step against the load's depth
-    load_memory: float = 60.0  # ledger: seconds after which an open load is forgotten (0 = never)
-    merge: float = 0.3         # ledger: a same-direction event this soon after one continues it [s]
     ambiguous_load: float = 0.0  # N·m per unit of θ: alarms reported as "current or load: ambiguous"
 
     @classmethod
@@ -144,7 +114,7 @@ class FaultRule:
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
                  "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
                  "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear",
-                 "trig", "settle", "window", "match", "load_memory", "merge", "ambiguous_load"}
+                 "ambiguous_load"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -154,14 +124,14 @@ class FaultRule:
         rule = d.get("rule", "threshold")
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
-        if rule in ("threshold", "rebase", "load_baseline", "level", "ledger") and "C" not in d:
+        if rule in ("threshold", "rebase", "load_baseline", "level") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, lo, default_v, integer=False):
             return setting_number(fault, d, name, lo, default_v, integer)
 
-        if rule in ("load_baseline", "ledger") and d.get("direction", 0) not in (-1, 1):
-            raise DetectorConfigError(f"{fault}.direction: the {rule} rule needs the fault's "
+        if rule == "load_baseline" and d.get("direction", 0) not in (-1, 1):
+            raise DetectorConfigError(f"{fault}.direction: the load_baseline rule needs the fault's "
                                       f"sign, +1 or -1 (a load is the opposite sign), got "
                                       f"{d.get('direction', 0)!r}")
         if num("load_clear", 0.0, 0.5) > 1.0:
@@ -186,9 +156,6 @@ class FaultRule:
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
                    step_hold=num("step_hold", 0, 0, True),
                    load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
-                   trig=num("trig", 0.0, 0.5), settle=num("settle", 1, 5, True),
-                   window=num("window", 1, 3, True), match=num("match", 0.0, 0.3),
-                   load_memory=num("load_memory", 0.0, 60.0), merge=num("merge", 0.0, 0.3),
                    ambiguous_load=num("ambiguous_load", 0.0, 0.0))
 
 
@@ -225,7 +192,7 @@ class FaultStatus:
     t: float
     gated: bool = False        # an alarm could not start at this sample (NIS gate)
     bound: float = math.nan    # the alarm bound on the estimate itself, in its unit (plots, dashboards)
-    values: dict = field(default_factory=dict)  # rule-specific evidence (ledger, ambiguity), name -> value
+    values: dict = field(default_factory=dict)  # extra status values (ambiguity candidates), name -> value
 
 
 @dataclass
@@ -243,7 +210,6 @@ class _State:
     gate_left: int = 0
     gate_prev: float | None = None
     load: bool = False
-    ledger: "_Ledger | None" = None
 
 
 class Detector:
@@ -291,14 +257,6 @@ class Detector:
             elif r.rule == "load_baseline":
                 stat = load_baseline_step(st, r, t, mean)
                 thr = r.C
-            elif r.rule == "ledger":
-                if st.ledger is None:
-                    st.ledger = _Ledger()
-                g = estimates.get(r.step_gate_param, (math.nan, math.nan))[0] if r.step_gate > 0 else math.nan
-                moving = (math.isfinite(g) and st.gate_prev is not None
-                          and abs(g - st.gate_prev) > r.step_gate)
-                stat = ledger_step(st.ledger, r, t, mean, moving)
-                thr = r.C
             elif r.rule == "level":
                 if r.tau > 0:            # against a slow baseline, frozen while in alarm
                     if st.t_last is None:
@@ -332,12 +290,12 @@ class Detector:
             ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)
             if ended and r.rule == "cusum":
                 st.g_pos = st.g_neg = 0.0
-            values = st.ledger.evidence() if st.ledger is not None else {}
+            values = {}
             if st.active and r.ambiguous_load > 0:
                 # a load step and a current step are the same signal here: say so
                 level = WARN
-                f = stat if r.rule in ("load_baseline", "ledger") else mean
-                values = {**values, "candidate_f_a": f, "candidate_Q_l": -r.ambiguous_load * f}
+                f = stat if r.rule == "load_baseline" else mean
+                values = {"candidate_f_a": f, "candidate_Q_l": -r.ambiguous_load * f}
                 msg = (f"{r.label} or load: ambiguous since t={st.onset:.3f} s: "
                        f"{r.param} {f:+.3g} {r.unit} or a load change of "
                        f"{-r.ambiguous_load * f:+.3g} N·m (the plant shows no difference)")
@@ -345,8 +303,6 @@ class Detector:
                 level = ERROR
                 msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
                        f"{r.param}={mean:+.4g} {r.unit} ({stat:.1f} > {thr:.1f})")
-                if st.ledger is not None and st.ledger.last:
-                    msg += f"; {st.ledger.last}"
             elif stat > thr:
                 level = WARN
                 why = ("held by a gate (reference step or innovation spike)" if gated
@@ -376,134 +332,7 @@ def _bound(r: FaultRule, st: _State, sigma: float) -> float:
         return st.base + sign * r.C
     if r.rule == "level":
         return st.base + sign * r.C
-    if r.rule == "ledger" and st.ledger is not None and st.ledger.ref is not None:
-        return st.ledger.ref + sign * r.C
     return math.nan
-
-
-@dataclass
-class _Ledger:
-    """State of the ``ledger`` rule (module docstring)."""
-    ref: float | None = None   # level of θ̂ explained without a current fault (loads included)
-    fault: float = 0.0         # the current fault's step in the ledger (direction units; 0 = none)
-    loads: list = field(default_factory=list)   # open loads: [depth, time opened]
-    evt: int = 0               # samples left until the open event is classified (0 = none)
-    pre: float = 0.0           # the level expected when the event started
-    win: list = field(default_factory=list)     # the last ``window`` estimates
-    last: str = ""             # the last event's classification (status message)
-    step: float = math.nan     # the last event's settled step d
-    depth: float = math.nan    # the open load depth D when it was classified
-    t_last: float | None = None
-    move_left: int = 0         # samples a reference move (command jump) still counts
-    evt_move: bool = False     # the open event overlaps a reference move
-    snap: tuple | None = None  # the ledger before the last classification (ref, fault, loads, pre, t, step)
-
-    def evidence(self) -> dict:
-        D = sum(ld[0] for ld in self.loads)
-        out = {"ledger_event": self.last or "none", "ledger_step": self.step,
-               "ledger_load_depth": D}
-        if self.last.startswith(("load removal", "fault beside", "removal and")) and self.depth > 0:
-            out["ledger_match"] = abs(self.step - self.depth) / self.depth
-        return out
-
-
-def ledger_step(L: _Ledger, r: FaultRule, t: float, mean: float, moving: bool = False) -> float:
-    """One sample of the ``ledger`` rule: updates ``L`` and returns the fault statistic
-    ``x = direction·(θ̂ − ref)`` (0 while a load is open and an event is not settled).
-    ``moving``: the command gate's estimate jumped at this sample (a reference move)."""
-    s = r.direction or 1
-    if moving:
-        L.move_left = max(r.step_hold, 1)
-    L.win.append(mean)
-    if len(L.win) > r.window:
-        del L.win[0]
-    if L.ref is None:
-        L.ref = mean
-    if L.loads and r.load_memory > 0 and L.evt == 0 and t - L.loads[0][1] > r.load_memory:
-        L.loads.clear()                      # a load held for long is the new normal
-        L.ref = mean - s * L.fault
-        L.last = "load forgotten (open longer than load_memory)"
-    expected = L.ref + s * L.fault
-    if L.evt == 0:
-        if abs(mean - expected) > r.trig:
-            L.evt, L.pre = r.settle, expected
-            sn = L.snap
-            if sn is not None and t - sn[4] <= r.merge and (mean - expected) * sn[5] > 0:
-                # the tail of the previous event (same direction, within `merge` s): undo its
-                # classification and classify the whole step once this one has settled
-                L.ref, L.fault, L.loads, L.pre = sn[0], sn[1], [list(x) for x in sn[2]], sn[3]
-        elif not L.loads and L.fault == 0 and L.t_last is not None and r.tau > 0:
-            L.ref += min(1.0, max(0.0, t - L.t_last) / r.tau) * (mean - L.ref)
-    L.t_last = t
-    if L.evt > 0:
-        L.evt_move = L.evt_move or L.move_left > 0
-        L.evt -= 1
-        if L.evt == 0:
-            lvl = sum(L.win) / len(L.win)
-            d = s * (lvl - L.pre)
-            D = sum(ld[0] for ld in L.loads)
-            L.snap = (L.ref, L.fault, [list(x) for x in L.loads], L.pre, t, lvl - L.pre)
-            tol = 0.5 * r.load_margin
-            matches = (D > 0 and abs(d - D) <= r.match * D + tol) or \
-                (L.fault > 0 and d < 0 and abs(-d - L.fault) <= r.match * L.fault + tol)
-            if L.evt_move and not matches and d > 0:
-                # a reference move (often into the current limit) re-splits f_a and the
-                # integrator: a rise settled across it is not taken for a fault; re-anchored
-                # (unless it matches an open load or fault: its end during the move). A drop
-                # is classified as usual (a load may start during a move)
-                L.step, L.depth = d, D
-                L.ref = lvl - s * L.fault
-                L.last = f"reference move: step {d * s:+.3g} {r.unit} absorbed"
-            else:
-                _classify(L, r, t, lvl, s)
-            L.evt_move = False
-    L.move_left = max(0, L.move_left - 1)
-    if L.evt > 0 and L.loads and L.fault == 0 and s * (mean - L.pre) > 0:
-        return 0.0                           # a rise beside a load: removal or fault, not settled
-    return s * (mean - L.ref)
-
-
-def _classify(L: _Ledger, r: FaultRule, t: float, lvl: float, s: int) -> None:
-    """Classify the settled step ``d = s·(lvl − pre)`` of an event (``ledger`` rule)."""
-    d = s * (lvl - L.pre)
-    D = sum(ld[0] for ld in L.loads)
-    L.step, L.depth = d, D
-    small = r.load_margin
-    if abs(d) < small:
-        L.ref = lvl - s * L.fault            # a transient or the wander: absorbed
-        return
-    if d < 0:
-        if L.fault > 0:
-            extra = -d - L.fault             # the fault's end (and maybe a load's onset)
-            L.fault = 0.0
-            if extra > (r.match * abs(d) + small):
-                L.loads.append([extra, t])
-            L.ref = lvl
-            L.last = f"fault end: step {d * s:+.3g} {r.unit}"
-        else:
-            L.loads.append([-d, t])
-            L.ref = lvl
-            L.last = (f"load onset (or a current step of the load's sign): step {d * s:+.3g} {r.unit}")
-        return
-    # a rise
-    if D > 0 and abs(d - D) <= r.match * D + 0.5 * small:
-        L.loads.clear()
-        L.ref = lvl - s * L.fault
-        L.last = f"load removal: step {d * s:+.3g} {r.unit} against depth {D:.3g}"
-    elif D > 0 and d < D:
-        L.fault += d
-        L.last = (f"fault beside a load: step {d * s:+.3g} {r.unit} against the load's depth "
-                  f"{D:.3g} (match {abs(d - D) / D:.2f} > {r.match:g})")
-    elif D > 0:
-        L.loads.clear()
-        L.fault += d - D
-        L.ref = lvl - s * L.fault
-        L.last = f"removal and fault: step {d * s:+.3g} {r.unit}, load depth {D:.3g}"
-    elif d > r.C:
-        L.fault += d
-        L.last = f"fault onset: step {d * s:+.3g} {r.unit}, no load open"
-    else:
-        L.ref = lvl - s * L.fault
 
 
 def load_baseline_step(st: _State, r: FaultRule, t: float, mean: float) -> float:

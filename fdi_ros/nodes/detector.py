@@ -264,7 +264,7 @@ def _node_class():
             lv = s.level if level is None else level
             # the level on the estimate's own scale where the alarm starts: C·σ (threshold,
             # rebase, vector; ± for two-sided rules), b + C (load_baseline: above the no-load baseline)
-            if rule.rule == "load_baseline" and math.isfinite(s.bound):
+            if rule.rule in ("load_baseline", "level") and math.isfinite(s.bound):
                 bound = s.bound
             else:
                 bound = s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
@@ -273,6 +273,7 @@ def _node_class():
                      ("statistic", s.statistic), ("statistic_threshold", s.threshold),
                      ("level", str(lv)), ("onset", onset),
                      ("param", s.param), ("rule", rule.rule)]
+            pairs += list(getattr(s, "values", {}).items())   # e.g. the ambiguity candidates
             return (lv, self._name(s.label), s.message if message is None else message,
                     self.p["hardware_id"], pairs)
 
