@@ -21,7 +21,6 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-
 from fdi_ros.evaluation import episodes as E
 from fdi_ros.evaluation.runner import max_statistics, run
 from fdi_ros.sim import shift
