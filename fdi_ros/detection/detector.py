@@ -26,6 +26,18 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   b, a current fault moves it above b by F_a. The decision is in amperes because σ(f_a)
   (≈ 1 A, the velocity integrator's uncertainty) is as large as the faults; the
   fault-free spread of f̂_a − b is smaller (C ≈ 0.9 A calibrated, README).
+- ``level`` (the seed's test in the parameter's own units): alarm while ``|θ̂_i − b_i| > C_i``
+  (one-sided with ``direction``), b_i = 0, or with ``tau`` > 0 a baseline following θ̂_i
+  with that time constant, frozen while in alarm. For f_s in continuous operation: σ(f_s)
+  grows from 3 mrad to 10 mrad over 100 s (ACTUATOR.md), so a C·σ bound rises to the small
+  fault's size, and f̂_s itself wanders by up to ≈ 10 mrad without a fault (measured on
+  shift runs), slowly; a sensor offset is a change within 0.2 s, and its removal returns
+  θ̂ to the baseline, so the alarm clears and the sensor returns to OK.
+- ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
+  per unit of θ, 0 = off): for a plant where a load step and a current step are the same
+  signal (the rigid set 1): an alarm is reported as "actuator current or load: ambiguous"
+  at WARN, with both candidates (f_a in A, Q_l = −factor·f_a in N·m) in the status values.
+  The alarm itself (``active``) is unchanged.
 - ``direction`` (all rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
   The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
   *negative* current bias, so the sign separates a positive current fault from the load's
@@ -63,7 +75,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline")
+RULES = ("threshold", "cusum", "rebase", "load_baseline", "level")
 
 
 class DetectorConfigError(ValueError):
@@ -93,6 +105,7 @@ class FaultRule:
     step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
     load_margin: float = 1.0   # load_baseline: drop below the baseline that means a load [param units]
     load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
+    ambiguous_load: float = 0.0  # N·m per unit of θ: alarms reported as "current or load: ambiguous"
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
@@ -100,7 +113,8 @@ class FaultRule:
         d = dict(d)
         known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
                  "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
-                 "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear"}
+                 "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear",
+                 "ambiguous_load"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
@@ -110,7 +124,7 @@ class FaultRule:
         rule = d.get("rule", "threshold")
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
-        if rule in ("threshold", "rebase", "load_baseline") and "C" not in d:
+        if rule in ("threshold", "rebase", "load_baseline", "level") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, lo, default_v, integer=False):
@@ -141,7 +155,8 @@ class FaultRule:
                    warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)),
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
                    step_hold=num("step_hold", 0, 0, True),
-                   load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5))
+                   load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
+                   ambiguous_load=num("ambiguous_load", 0.0, 0.0))
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -177,6 +192,7 @@ class FaultStatus:
     t: float
     gated: bool = False        # an alarm could not start at this sample (NIS gate)
     bound: float = math.nan    # the alarm bound on the estimate itself, in its unit (plots, dashboards)
+    values: dict = field(default_factory=dict)  # extra status values (ambiguity candidates), name -> value
 
 
 @dataclass
@@ -241,6 +257,15 @@ class Detector:
             elif r.rule == "load_baseline":
                 stat = load_baseline_step(st, r, t, mean)
                 thr = r.C
+            elif r.rule == "level":
+                if r.tau > 0:            # against a slow baseline, frozen while in alarm
+                    if st.t_last is None:
+                        st.base = mean
+                    elif not st.active:
+                        st.base += min(1.0, max(0.0, t - st.t_last) / r.tau) * (mean - st.base)
+                    st.t_last = t
+                dv = mean - st.base
+                stat, thr = (abs(dv) if r.direction == 0 else r.direction * dv), r.C
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
@@ -265,7 +290,16 @@ class Detector:
             ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)
             if ended and r.rule == "cusum":
                 st.g_pos = st.g_neg = 0.0
-            if st.active:
+            values = {}
+            if st.active and r.ambiguous_load > 0:
+                # a load step and a current step are the same signal here: say so
+                level = WARN
+                f = stat if r.rule == "load_baseline" else mean
+                values = {"candidate_f_a": f, "candidate_Q_l": -r.ambiguous_load * f}
+                msg = (f"{r.label} or load: ambiguous since t={st.onset:.3f} s: "
+                       f"{r.param} {f:+.3g} {r.unit} or a load change of "
+                       f"{-r.ambiguous_load * f:+.3g} N·m (the plant shows no difference)")
+            elif st.active:
                 level = ERROR
                 msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
                        f"{r.param}={mean:+.4g} {r.unit} ({stat:.1f} > {thr:.1f})")
@@ -281,7 +315,7 @@ class Detector:
                 level = OK
                 msg = f"{r.label} OK"
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
-                                   stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma)))
+                                   stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma), values))
         return out
 
 
@@ -295,6 +329,8 @@ def _bound(r: FaultRule, st: _State, sigma: float) -> float:
     if r.rule == "rebase":
         return st.base + sign * r.C * sigma
     if r.rule == "load_baseline":
+        return st.base + sign * r.C
+    if r.rule == "level":
         return st.base + sign * r.C
     return math.nan
 
