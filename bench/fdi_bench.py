@@ -164,9 +164,8 @@ def filterpy_ekf_run(cfg, t, Y, U):
                 Phi[nx:, nx:] = np.diag(eth)
                 key = round(dt, 9)
                 if key not in qd_cache:
-                    ref.z, ref.P = z.copy(), f.P.copy()
-                    ref._predict_discrete(u, dt)        # fills ref._qd_cache with Qd
-                    qd_cache[key] = ref._qd_cache[key]
+                    ref.z = z.copy()                    # Qd as the filter's (cached per dt)
+                    qd_cache[key] = ref._discrete_noise(u, dt)
                 Qd = qd_cache[key]
                 f._next_x = np.concatenate([d.step(z[:nx], u, ref._p_full(z[nx:])), eth * z[nx:]])
             else:
@@ -208,9 +207,8 @@ def filterpy_ukf_run(cfg, t, Y, U, alpha=1.0, beta=2.0, kappa=0.0):
     f.x = np.concatenate([c.x0, c.theta0]).astype(float)
     f.P = np.array(c.P0, float)
     f.R = np.array(c.R, float)
-    ref.z, ref.P = f.x.copy(), f.P.copy()
-    ref._predict_discrete(U[0], dt0)
-    f.Q = ref._qd_cache[round(dt0, 9)]
+    ref.z = f.x.copy()
+    f.Q = ref._discrete_noise(U[0], dt0)
     out = np.empty((len(t), n))
     for k in range(len(t)):
         if k:

@@ -61,7 +61,7 @@ def _env():
 def warm_kernel() -> float:
     """Build the estimator's filter once in this process (``backend: numba``), so that numba
     compiles the kernel and writes its on-disk cache before node processes start: on a cold
-    cache (a changed ``estimation/fast.py``) every node would compile it at start-up (≈ 40 s
+    cache (a changed ``estimation/backends/actuator_numba.py``) every node would compile it at start-up (≈ 40 s
     of CPU each under load, measured 20:07; twenty at once in ``pipeline_multi``). Returns
     the seconds it took; best effort (errors are left to the nodes to report)."""
     t0 = time.monotonic()

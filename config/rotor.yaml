@@ -44,4 +44,4 @@
     theta_max: [1.0, 1.0, 2.0, 2.0]
     sample_time: 0.0005
     q_discretization: van_loan
-    backend: auto        # compiled rotor step (numba, models/rotor_jit.py) when installed; equal to numpy to 1e-9
+    backend: auto        # compiled rotor backend (numba, estimation/backends/rotor_numba.py) when installed; equal to numpy to 1e-9

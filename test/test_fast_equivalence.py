@@ -1,12 +1,16 @@
-"""The compiled fast path (``backend: numba``) equals the plain NumPy path on the shipped bags.
+"""The compiled actuator backend (``backend: numba``) equals the NumPy backend.
 
 For EKF-L and EKF-NL (shipped presets) on bags/set1..set4, estimate z, σ, innovation and NIS
 of every sample agree to 1e-9: z, σ and the innovation relative to each component's range
-over the run, NIS to 1e-9·(1 + NIS) (1e-7 for the non-shipped Van Loan variant of EKF-NL,
-whose plain computation is itself ill-conditioned). The whole-stream compiled loop
-(``ParameterEKF.run_arrays``, used by the offline evaluation) equals the plain path to the
-same tolerance and the compiled per-step path exactly, and refuses what it cannot do. Also: the EKFConfig default backend is the plain path (the shipped tuned presets say auto), the
-rejection errors are the same, bounds on θ (plain update) and the NIS guard still work.
+over the run, NIS to 1e-9·(1 + NIS) (1e-7 for the Van Loan variants of the soft model,
+whose NumPy computation is itself ill-conditioned). The same holds over the configuration
+matrix of ``test/_ekf_matrix.py`` — every option that changes the arithmetic: model kind,
+integrator, sub-steps, Q discretisation, held input noise, load compensation, estimate
+subsets, θ decay, θ bounds, max_gap — on a stream with lost samples (other Δt), per step
+and for the whole-stream loop. The whole-stream compiled loop (``ParameterEKF.run_arrays``,
+used by the offline evaluation) equals the compiled per-step path exactly, and refuses what
+it cannot do. Also: the EKFConfig default backend is NumPy (the shipped tuned presets say
+auto), the rejection errors are the same, bounds on θ and the NIS guard still work.
 """
 from __future__ import annotations
 
@@ -17,7 +21,11 @@ import pytest
 
 pytest.importorskip("numba")
 
+from _ekf_matrix import config as matrix_config, matrix, tolerance  # noqa: E402
 from fdi_ros.bagio.actuator_bag import read_actuator_bag  # noqa: E402
+from fdi_ros.estimation.backends.actuator_numba import ActuatorNumba  # noqa: E402
+from fdi_ros.estimation.backends.numpy_backend import NumpyBackend  # noqa: E402
+from fdi_ros.estimation.backends.rotor_numba import RotorNumba  # noqa: E402
 from fdi_ros.estimation.ekf import ParameterEKF, RejectedSample  # noqa: E402
 from fdi_ros.evaluation.runner import measurement_arrays  # noqa: E402
 from fdi_ros.paramfile import bag_path  # noqa: E402
@@ -27,10 +35,13 @@ TOL = 1e-9
 
 
 def _run(ekf, t, Y, U):
-    out = [ekf.step(float(t[k]), Y[k], U[k]) for k in range(len(t))]
+    out, ell = [], []
+    for k in range(len(t)):
+        out.append(ekf.step(float(t[k]), Y[k], U[k]))
+        ell.append(ekf.ell)
     return {"z": np.array([r.z for r in out]), "sigma": np.array([r.sigma for r in out]),
             "innovation": np.array([r.innovation for r in out]),
-            "nis": np.array([r.nis for r in out])}
+            "nis": np.array([r.nis for r in out]), "ell": np.array(ell)}
 
 
 def _assert_same(a, b, what, tol=TOL):
@@ -53,9 +64,9 @@ def bags():
 def test_fast_equals_plain_on_shipped_bags(preset, bags):
     cfg = dataclasses.replace(load_estimator(preset), backend="numpy")
     plain = ParameterEKF(cfg)
-    assert plain._fast is None
+    assert type(plain.backend) is NumpyBackend
     fast = ParameterEKF(dataclasses.replace(cfg, backend="numba"))
-    assert fast._fast is not None
+    assert type(fast.backend) is ActuatorNumba
     for name, (t, Y, U) in bags.items():
         plain.reset()
         fast.reset()
@@ -102,7 +113,7 @@ def test_fast_rejections_and_bounds(bags):
     # lists are accepted as in the plain path
     a, b = plain.step(0.01, list(Y[1]), list(U[1])), fast.step(0.01, list(Y[1]), list(U[1]))
     assert np.allclose(a.z, b.z, rtol=1e-12, atol=1e-12)
-    # bounds on θ: the projection runs (plain update), still equal. (A bound placed exactly
+    # bounds on θ: the projection runs (compiled in the update), still equal. (A bound placed exactly
     # at a value the estimate hovers around, e.g. f_a >= 0 without a current fault, is a
     # discontinuous decision on the sign of ~1e-48: any rounding difference flips it.)
     t, Y, U = bags["set3"]
@@ -127,10 +138,9 @@ def test_fast_guard_and_backend_option(bags):
     assert EKFConfig.from_dict({**d, "backend": "auto"}).backend == "auto"
     with pytest.raises(ConfigError, match="backend"):
         EKFConfig.from_dict({**d, "backend": "fortran"})
-    # the rotor's compiled step is its own (models/rotor_jit.py, test/test_rotor_jit.py), not
-    # this fast path: numba is accepted, and the fast path stays off
+    # the rotor's compiled backend is its own (backends/rotor_numba.py, test/test_rotor_jit.py)
     rc = EKFConfig.from_dict({**load_params(config_path("rotor"), "estimator"), "backend": "numba"})
-    assert ParameterEKF(rc)._fast is None and ParameterEKF(rc)._rotor is not None
+    assert type(ParameterEKF(rc).backend) is RotorNumba
 
 
 @pytest.mark.parametrize("preset", ["ekf_l", "ekf_nl"])
@@ -164,8 +174,11 @@ def test_whole_stream_loop_refuses_what_it_cannot_do(bags):
     cfg = dataclasses.replace(load_estimator("ekf_nl"), backend="numba")
     assert ParameterEKF(dataclasses.replace(cfg, backend="numpy")).run_arrays(t, Y, U) is None
     assert ParameterEKF(dataclasses.replace(cfg, guard_nis=5.0)).run_arrays(t, Y, U) is None
-    assert ParameterEKF(dataclasses.replace(cfg, theta_min=np.array([-0.05, -np.inf]),
-                                            theta_max=np.array([1.0, np.inf]))).run_arrays(t, Y, U) is None
+    # θ bounds: projected in the compiled update, so the stream loop takes them
+    bcfg = dataclasses.replace(cfg, theta_min=np.array([-0.05, -np.inf]), theta_max=np.array([1.0, np.inf]))
+    got = ParameterEKF(bcfg).run_arrays(t, Y, U)
+    assert got is not None
+    np.testing.assert_array_equal(got[0], _run(ParameterEKF(bcfg), t, Y, U)["z"])
     Yn = Y.copy()
     Yn[10, 0] = np.nan
     assert ParameterEKF(cfg).run_arrays(t, Yn, U) is None
@@ -233,3 +246,103 @@ def test_packed_result_equals_checked_path(preset, bags):
     assert a.steps == b.steps and np.array_equal(a.z, b.z) and np.array_equal(a.P, b.P)
     r = dataclasses.replace(ra, nis=1.0)          # constructed from fields: an ordinary one
     assert r.nis == 1.0 and np.array_equal(r.sigma, ra.sigma)
+
+
+# ----------------------------------------------------------------------- configuration matrix
+@pytest.fixture(scope="module")
+def lossy(bags):
+    """bags/set3 with lost samples (Δt of 2 and 4 samples): 320 samples."""
+    t, Y, U = bags["set3"]
+    keep = np.ones(len(t), bool)
+    keep[[40, 41, 90, 150, 151, 152, 200]] = False
+    return t[keep], Y[keep], U[keep]
+
+
+def _run_through(ekf, t, Y, U):
+    """:func:`_run` that goes on after a refused sample (a row of NaN; its index in
+    ``errors``): a configuration that overflows (the soft model with one RK4 sub-step per
+    10 ms) is re-initialised and restarts, in both backends at the same sample."""
+    rows, ell, errors = [], [], []
+    n, ny = ekf.n, ekf.model.ny
+    for k in range(len(t)):
+        try:
+            r = ekf.step(float(t[k]), Y[k], U[k])
+            rows.append((r.z, r.sigma, r.innovation, r.nis))
+        except RejectedSample as e:
+            errors.append((k, type(e).__name__, str(e)))
+            rows.append((np.full(n, np.nan), np.full(n, np.nan), np.full(ny, np.nan), np.nan))
+        ell.append(ekf.ell)
+    ok = np.array([k not in {e[0] for e in errors} for k in range(len(t))])
+    out = {key: np.array([r[i] for r in rows])[ok] for i, key in enumerate(("z", "sigma", "innovation", "nis"))}
+    out["ell"] = np.array(ell)
+    out["errors"] = errors
+    out["index"] = np.flatnonzero(ok)
+    return out
+
+
+@pytest.mark.parametrize("name,model,kw", matrix(), ids=[m[0] for m in matrix()])
+def test_every_configuration_option_numba_equals_numpy(name, model, kw, bags, lossy):
+    """Per step, the compiled backend equals the NumPy backend to 1e-9 (``_ekf_matrix.tolerance``:
+    1e-6 where the soft model's computation amplifies rounding, Euler sub-steps and Van Loan),
+    with the same refusals (overflow) at the same samples; the whole-stream loop equals the
+    compiled per-step path exactly, or refuses a stream that overflows."""
+    tol, uniform = tolerance(model, kw)
+    t, Y, U = bags["set3"] if uniform else lossy
+    plain = ParameterEKF(matrix_config(model, backend="numpy", **kw))
+    fast = ParameterEKF(matrix_config(model, backend="numba", **kw))
+    assert type(fast.backend) is ActuatorNumba
+    a, b = _run_through(plain, t, Y, U), _run_through(fast, t, Y, U)
+    assert a["errors"] == b["errors"]
+    _assert_same(a, b, name, tol)
+    d = np.sqrt(np.abs(np.diag(plain.P)))      # P to tol of its correlation scale √(PᵢᵢPⱼⱼ)
+    assert np.all(np.abs(plain.P - fast.P) <= tol * np.outer(d, d) + 1e-300), name
+    # ℓ per sample: equal, and moved when the load compensation is on (the option exercised)
+    assert np.abs(a["ell"] - b["ell"]).max() <= tol * max(a["ell"].max(), 1e-300)
+    assert (a["ell"].max() > 0) == (plain.ell_alpha > 0)
+    e = ParameterEKF(matrix_config(model, backend="numba", **kw))
+    got = e.run_arrays(t, Y, U)
+    if b["errors"]:
+        assert got is None and e.t is None and e.steps == 0
+        return
+    assert got is not None, name
+    for key, v in zip(("z", "sigma", "nis", "innovation"), got):
+        np.testing.assert_array_equal(v, b[key])
+    np.testing.assert_array_equal(e.P, fast.P)
+    assert e.ell == fast.ell
+
+
+def test_overflow_refused_alike(lossy):
+    """A configuration that diverges (the soft model with one RK4 sub-step per 10 ms) overflows
+    at the same sample in both backends (FilterOverflow, re-initialised); after the restart
+    the two agree again to 1e-9; the stream loop refuses the stream, state untouched."""
+    t, Y, U = lossy
+    kw = dict(substeps=1)
+    a = _run_through(ParameterEKF(matrix_config("soft", backend="numpy", **kw)), t, Y, U)
+    b = _run_through(ParameterEKF(matrix_config("soft", backend="numba", **kw)), t, Y, U)
+    assert a["errors"] and a["errors"] == b["errors"]
+    assert {e[1] for e in a["errors"]} == {"FilterOverflow"}
+    last = a["errors"][-1][0]
+    after = tuple({k: r[k][r["index"] > last] for k in ("z", "sigma", "innovation", "nis")}
+                  for r in (a, b))
+    assert len(after[0]["z"]) > 20
+    _assert_same(*after, "after the restart")
+    e = ParameterEKF(matrix_config("soft", backend="numba", **kw))
+    assert e.run_arrays(t, Y, U) is None and e.t is None and e.steps == 0
+
+
+def test_matrix_covers_every_option():
+    """The matrix holds each value of each option at least once (a new option must be added)."""
+    seen = {}
+    for _, model, kw in matrix():
+        cfg = matrix_config(model, **kw)
+        for f in ("model", "integrator", "substeps", "q_discretization", "input_noise_std",
+                  "load_compensation", "estimate", "max_gap"):
+            seen.setdefault(f, set()).add(getattr(cfg, f))
+        seen.setdefault("decay", set()).add(bool(np.any(cfg.theta_decay)))
+        seen.setdefault("bounded", set()).add(bool(np.any(np.isfinite(cfg.theta_min))))
+    assert seen["model"] == {"soft", "linear"}
+    assert seen["integrator"] == {"rk4", "euler"} and len(seen["substeps"]) >= 2
+    assert seen["q_discretization"] == {"euler", "van_loan"}
+    assert {0.0, 1.0} <= seen["input_noise_std"] and {0.0, 0.3} <= seen["load_compensation"]
+    assert len(seen["estimate"]) >= 4 and seen["decay"] == {True, False}
+    assert seen["bounded"] == {True, False} and 0.0 in seen["max_gap"]

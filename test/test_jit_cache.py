@@ -116,16 +116,21 @@ def test_unreadable_dependency_disables_caching(tmp_path, monkeypatch):
 
 
 def test_guard_is_idempotent_and_import_works_without_numba():
-    from fdi_ros.estimation import fast
+    from fdi_ros.estimation.backends import actuator_numba as fast
 
-    k = fast._aug_soft._cache._cache_file
+    k = fast._integrate_soft._cache._cache_file
     stamp = k._source_stamp
     assert jit_cache.guard(vars(fast)) == stamp[1] and k._source_stamp == stamp
-    assert fast._aug_soft._cache._enabled
+    assert fast._integrate_soft._cache._enabled
     code = ("import sys; sys.modules['numba'] = None\n"      # import numba: ImportError
-            "from fdi_ros.estimation import fast, jit_cache\n"
-            "assert not fast.aj.available() and jit_cache._dispatcher_type() is None\n"
+            "from fdi_ros.estimation import jit_cache\n"
+            "from fdi_ros.estimation.backends import actuator_numba as fast, rotor_numba\n"
+            "from fdi_ros.estimation.ekf import ParameterEKF\n"
+            "from fdi_ros.tools.common import load_estimator\n"
+            "assert not fast.aj.available() and not fast.available()\n"
+            "assert jit_cache._dispatcher_type() is None\n"
             "assert jit_cache.guard(vars(fast)) is None\n"
+            "assert type(ParameterEKF(load_estimator('ekf_nl')).backend).__name__ == 'NumpyBackend'\n"
             "print('ok')")
     r = subprocess.run([sys.executable, "-B", "-c", code], capture_output=True, text=True,
                        env=_env(), timeout=60)
@@ -133,23 +138,27 @@ def test_guard_is_idempotent_and_import_works_without_numba():
 
 
 def test_fast_digest_covers_actuator_jit():
-    from fdi_ros.estimation import fast
+    from fdi_ros.estimation.backends import actuator_numba as fast, base, numba_kernels
     from fdi_ros.models import actuator_jit
 
     deps = jit_cache.dependencies(vars(fast))
-    assert deps[0] == ("fdi_ros.estimation.fast", fast.__file__)
+    assert deps[0] == ("fdi_ros.estimation.backends.actuator_numba", fast.__file__)
     assert ("fdi_ros.models.actuator_jit", actuator_jit.__file__) in deps
+    # the shared update and linear algebra, and the sub-step rule's source (compiled there)
+    assert ("fdi_ros.estimation.backends.numba_kernels", numba_kernels.__file__) in deps
+    assert ("fdi_ros.estimation.backends.base", base.__file__) in deps
     dig = jit_cache.digest(deps)
     kernels = jit_cache._own(vars(fast), jit_cache._dispatcher_type())
-    assert fast._aug_soft in kernels and fast.step_packed in kernels and fast.run_stream in kernels
+    assert fast._integrate_soft in kernels and fast.step_packed in kernels and fast.run_stream in kernels
     assert fast._soft_rhs not in kernels       # actuator_jit's: cached on its own file
+    assert fast.joseph_update not in kernels   # numba_kernels': guarded there
     for d in kernels:
         stamp = d._cache._cache_file._source_stamp
         assert stamp == (d._cache._cache_file._fdi_base_stamp, dig)
 
 
 def test_fast_digest_changes_with_actuator_jit_bytes(tmp_path):
-    from fdi_ros.estimation import fast
+    from fdi_ros.estimation.backends import actuator_numba as fast
 
     deps = jit_cache.dependencies(vars(fast))
     copies = []
@@ -167,14 +176,14 @@ FAST_RUN = textwrap.dedent("""\
     import sys
     sys.path.insert(0, {path!r})
     import numpy as np
-    from fdicopy.estimation import fast
+    from fdicopy.estimation.backends import actuator_numba as fast
     from fdicopy.models.actuator import ActuatorParams
     q = fast.aj.soft_param_array(ActuatorParams())
     z = np.array([0.3, 0.01, 0.2, 0.1, 0.05, 0.04, 0.0])
-    out = np.zeros(7)
-    fast._aug_soft(z, 0.4, q, np.zeros(1), np.zeros(1, np.int64), 6, out)
-    k = fast._aug_soft
-    print(repr(float(out[0])), k.stats.cache_hits[k.signatures[0]])
+    # one Euler step of length 1: z[0] + dn_f
+    fast._integrate_soft(z, 0.4, 1.0, 1, False, q, np.zeros(1), np.zeros(1, np.int64), 6)
+    k = fast._integrate_soft
+    print(repr(float(z[0])), k.stats.cache_hits[k.signatures[0]])
 """)
 
 
@@ -187,7 +196,7 @@ def _fast_run(tmp_path):
 
 
 def test_fast_kernel_follows_an_edit_of_actuator_jit(tmp_path):
-    """fast.py's ``_aug_soft`` inlines ``actuator_jit.soft_f``: on a copy of the package
+    """actuator_numba's ``_integrate_soft`` inlines ``actuator_jit.soft_rhs``: on a copy of the package
     (under another name, so the editable install does not shadow it), an edit of
     actuator_jit.py alone changes the cached kernel's result; a recorded digest that
     differs (an index written for other sources) is discarded."""
@@ -197,8 +206,8 @@ def test_fast_kernel_follows_an_edit_of_actuator_jit(tmp_path):
     assert hits == 0
     assert _fast_run(tmp_path) == (v0, 1)
     # a recorded digest of other dependency sources: the index is stale, recompiled
-    cache = tmp_path / "fdicopy" / "estimation" / "__pycache__"
-    (index,) = cache.glob("fast._aug_soft-*.nbi")
+    cache = tmp_path / "fdicopy" / "estimation" / "backends" / "__pycache__"
+    (index,) = cache.glob("actuator_numba._integrate_soft-*.nbi")
     with open(index, "rb") as f:
         version = pickle.load(f)
         (base, dig), overloads = pickle.loads(f.read())
@@ -208,10 +217,12 @@ def test_fast_kernel_follows_an_edit_of_actuator_jit(tmp_path):
         f.write(pickle.dumps(((base, "0" * 64), overloads), protocol=-1))
     assert _fast_run(tmp_path) == (v0, 0)
     assert _fast_run(tmp_path) == (v0, 1)
-    # an edit of actuator_jit.py only: the first derivative moves by 1
+    # an edit of actuator_jit.py only: the first derivative moves by 1, so z[0] after one
+    # Euler step of length 1
     aj = tmp_path / "fdicopy" / "models" / "actuator_jit.py"
     src = aj.read_text()
-    assert src.count("    out[ooff] = d0\n") == 1
-    aj.write_text(src.replace("    out[ooff] = d0\n", "    out[ooff] = d0 + 1.0\n"))
+    line = "    return (u0 - n_f) * rtauf, e * (1.0 - g), dn_m, dn_l, n_mN, n_l\n"
+    assert src.count(line) == 1
+    aj.write_text(src.replace(line, line.replace("* rtauf,", "* rtauf + 1.0,")))
     v1, hits = _fast_run(tmp_path)
     assert hits == 0 and v1 == pytest.approx(v0 + 1.0, abs=1e-12)

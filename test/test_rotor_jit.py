@@ -1,5 +1,5 @@
-"""The compiled rotor EKF step (``fdi_ros.models.rotor_jit``, ``backend: numba``) equals the
-plain NumPy path: over the three shipped rotor bags (the shipped preset: 48 states with the
+"""The compiled rotor backend (``fdi_ros.estimation.backends.rotor_numba``, ``backend: numba``)
+equals the NumPy backend: over the three shipped rotor bags (the shipped preset: 48 states with the
 bearing parameters, θ bounds, Van Loan Qd) z, σ and the innovation of every sample agree to
 1e-9 of each component's range over the run, NIS and S to 1e-9·(1 + |·|); also with samples
 lost (gaps: another Δt, the chained Qd, other grid cells), with an active θ bound (the
@@ -14,6 +14,8 @@ import pytest
 pytest.importorskip("numba")
 
 from fdi_ros.bagio.rotor_bag import read_rotor_bag  # noqa: E402
+from fdi_ros.estimation.backends.numpy_backend import NumpyBackend  # noqa: E402
+from fdi_ros.estimation.backends.rotor_numba import RotorNumba  # noqa: E402
 from fdi_ros.estimation.config import EKFConfig  # noqa: E402
 from fdi_ros.estimation.ekf import ParameterEKF  # noqa: E402
 from fdi_ros.paramfile import bag_path, config_path, load_params  # noqa: E402
@@ -57,7 +59,7 @@ def _assert_same(a, b, what):
 def _pair(cfg):
     plain = ParameterEKF(dataclasses.replace(cfg, backend="numpy"))
     fast = ParameterEKF(dataclasses.replace(cfg, backend="numba"))
-    assert plain._rotor is None and fast._rotor is not None
+    assert type(plain.backend) is NumpyBackend and type(fast.backend) is RotorNumba
     return plain, fast
 
 
@@ -102,4 +104,4 @@ def test_compiled_equals_plain_without_bearing_params():
 
 def test_shipped_preset_uses_the_compiled_step():
     ekf = ParameterEKF(_cfg())
-    assert ekf._rotor is not None
+    assert type(ekf.backend) is RotorNumba

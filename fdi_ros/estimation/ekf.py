@@ -23,6 +23,12 @@ of p), so the embedded current limit and anti-windup act on the drive's whole de
 
 It reports the innovation, its covariance S and the normalised innovation squared
 ``NIS = rᵀ S⁻¹ r`` at every step. The class is ROS-free; the estimator node wraps it.
+
+Layers (docs/ARCHITECTURE.md): :class:`ParameterEKF` does the checks of each sample, the
+time handling (Δt, ``max_gap``), the divergence guard, the load compensation ℓ and the
+assembly of the :class:`StepResult`, once; the arithmetic of steps 1–4 is a backend's
+(:mod:`fdi_ros.estimation.backends`: NumPy, the compiled actuator, the compiled rotor),
+picked by ``EKFConfig.backend``.
 """
 from __future__ import annotations
 
@@ -30,11 +36,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..models import build_model
-from ..models.base import Integrator, StateSpaceModel
+from ..models.base import StateSpaceModel
+from .backends import select
+from .backends.base import FilterSpec, out_layout
+from .backends.numpy_backend import AugmentedDynamics, NumpyBackend, project
 from .config import EKFConfig
+
+_F8 = np.dtype(np.float64)
+_ND = np.ndarray
+_new = object.__new__
+_OVERFLOW_MSG = ("the sample overflows the filter (estimate or covariance not finite: absurd "
+                 "measurement or command): filter re-initialised")
 
 
 class RejectedSample(ValueError):
@@ -99,8 +113,8 @@ class PackedStepResult(StepResult):
     names set, ``sigma``, ``innovation`` and ``S`` views of the step's copy of the packed
     output ``_o`` made when first read (``_lay``: their (slice, shape)); ``reset`` and
     ``guard_tripped`` False. Equal in every field to the eager result; built by
-    ``estimation.fast.FastPath.step`` (constructed with the :class:`StepResult` fields, e.g.
-    by ``dataclasses.replace``, it is an ordinary one)."""
+    :meth:`ParameterEKF.step` for a backend with a fused step (constructed with the
+    :class:`StepResult` fields, e.g. by ``dataclasses.replace``, it is an ordinary one)."""
 
     sigma = _Packed(0)
     innovation = _Packed(1)
@@ -108,9 +122,12 @@ class PackedStepResult(StepResult):
 
 
 class ParameterEKF:
-    """EKF parameter estimator for one model and one :class:`EKFConfig`."""
+    """EKF parameter estimator for one model and one :class:`EKFConfig`.
 
-    def __init__(self, config: EKFConfig, model: StateSpaceModel | None = None):
+    ``backend``: a factory ``FilterSpec -> Backend`` replacing the one ``config.backend``
+    selects (the UKF passes its own)."""
+
+    def __init__(self, config: EKFConfig, model: StateSpaceModel | None = None, backend=None):
         self.config = config
         self.model = model or build_model(config.model, config.plant)
         m = self.model
@@ -127,11 +144,23 @@ class ParameterEKF:
         # load compensation (EKFConfig.load_compensation): rate α and the slot of f_a in z
         self.ell_alpha = float(config.load_compensation)
         self._ell_j = (self.nx + list(config.estimate).index("f_a")) if self.ell_alpha > 0 else -1
-        # config.backend: a compiled path or None (plain); the rotor has its own kernels
-        kernel = getattr(self.model, "ekf_kernel", None)
-        self._rotor = kernel(self) if kernel is not None else None
-        from .fast import attach
-        self._fast = attach(self) if kernel is None else None
+        self.spec = FilterSpec(config, m, self.nx, self.nt, self.theta_idx, self.Ftheta, T,
+                               self._ell_j >= 0)
+        self.backend = backend(self.spec) if backend is not None else select(self.spec)
+        b = self.backend
+        self._numpy = b if isinstance(b, NumpyBackend) else (getattr(b, "_numpy", None)
+                                                            or NumpyBackend(self.spec))
+        # the per-step hot path: the backend's fused step and its output buffer
+        self._fused = getattr(b, "step", None)
+        self._yshape, self._ushape = (m.ny,), (m.nu,)
+        sz, ss, sr, sS, self._i_nis, self._i_flag, size = out_layout(self.n, m.ny)
+        self._out = np.zeros(size)
+        self._slices = (sz, ss, sr, sS)
+        self._S_shape = (m.ny, m.ny)
+        # PackedStepResult's lazy fields (sigma, innovation, S): (slice, shape) of the output
+        self._lay = ((ss, None), (sr, None), (sS, self._S_shape))
+        self._max_gap = config.max_gap if config.max_gap > 0 else math.inf
+        self._guard_on = config.guard_nis > 0
         self.reset()
 
     # ---------------------------------------------------------------- lifecycle
@@ -151,13 +180,8 @@ class ParameterEKF:
 
     # ---------------------------------------------------------------- model glue
     def _p_full(self, theta: np.ndarray) -> np.ndarray:
-        if self._ell_j < 0:
-            p = np.zeros(self.model.np_)
-        else:                                # ℓ, the model's optional known fourth entry
-            p = np.zeros(self.model.np_ + 1)
-            p[-1] = self.ell
-        p[self.theta_idx] = theta
-        return p
+        """The model's parameter vector p for θ (and the current ℓ)."""
+        return self.spec.p_full(theta, self.ell)
 
     def _update_load_compensation(self) -> None:
         """ℓ after an update: ``v = max(0, −f̂_a)``; ℓ = v when v ≤ ℓ (a load's removal is
@@ -169,179 +193,32 @@ class ParameterEKF:
         self.ell = v if v <= ell else ell + self.ell_alpha * (v - ell)
 
     def _aug_f(self, z, u):
-        x, th = z[: self.nx], z[self.nx:]
-        dx = self.model.f(x, u, self._p_full(th))
-        return np.concatenate([dx, self.Ftheta * th])
+        return AugmentedDynamics(self.spec, self.ell).f(z, u)
 
-    # ---------------------------------------------------------------- steps
     def discretization(self, z: np.ndarray, u: np.ndarray, dt: float):
-        """(Φ, Qd) of the augmented model linearised at ``z`` over ``dt`` (eq. 4–6):
-        ``F = [[∂f/∂x, ∂f/∂θ], [0, Fθ]]``, ``Φ = e^{FΔt}``, Qd by the configured scheme plus
-        the held input noise through Γ. Used by :meth:`predict` (and by the benchmark's
-        FilterPy baseline, so both discretise identically)."""
-        c = self.config
-        m = self.model
-        x, th = z[: self.nx], z[self.nx:]
-        p = self._p_full(th)
-        A, Bp, Bu = m.jacobians(x, u, p)
-        n, nx = self.n, self.nx
-        F = np.zeros((n, n))
-        F[:nx, :nx] = A
-        F[:nx, nx:] = Bp[:, self.theta_idx]
-        F[nx:, nx:] = np.diag(self.Ftheta)
-        Qc = np.zeros((n, n))
-        Qc[:nx, :nx] = c.Q1
-        # Q2 is a per-sample covariance: intensity Q2/T, contributes Q2·dt/T over dt
-        Qc[nx:, nx:] = c.Q2 / self.T
-        nu = Bu.shape[1]
-        if c.q_discretization == "van_loan" or c.input_noise_std > 0:
-            # one exponential gives Φ, the ZOH input map Γ and (Van Loan) the exact Qd
-            M = np.zeros((2 * n, 2 * n))
-            M[:n, :n] = -F
-            M[:n, n:] = Qc
-            M[n:, n:] = F.T
-            E1 = expm(M * dt)
-            Phi = E1[n:2 * n, n:2 * n].T
-            if c.q_discretization == "van_loan":
-                Qd = Phi @ E1[:n, n:2 * n]
-            else:
-                Qd = Qc * dt
-            if c.input_noise_std > 0:
-                G = np.zeros((n + nu, n + nu))
-                G[:n, :n] = F
-                G[:n, n:] = np.vstack([Bu, np.zeros((self.nt, nu))])
-                Gamma = expm(G * dt)[:n, n:]
-                Qd = Qd + (c.input_noise_std ** 2) * (Gamma @ Gamma.T)
-        else:
-            Phi = expm(F * dt)
-            Qd = Qc * dt
-        return Phi, Qd
-
-    def predict(self, u: np.ndarray, dt: float) -> None:
-        """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
-        if self._fast is not None:
-            return self._fast.predict(u, dt)
-        c = self.config
-        m = self.model
-        if hasattr(m, "discretize"):
-            return self._predict_discrete(u, dt)
-        Phi, Qd = self.discretization(self.z, u, dt)
-        steps = max(1, int(math.ceil(c.substeps * dt / self.T - 1e-9)))
-        integ = Integrator(c.integrator, steps)
-        self.z = integ(_Aug(self), self.z, np.asarray(u, float), None, dt)
-        P = Phi @ self.P @ Phi.T + Qd
-        self.P = 0.5 * (P + P.T)
+        """(Φ, Qd) of the augmented model linearised at ``z`` over ``dt`` (eq. 4–6), as the
+        NumPy backend's prediction computes them (also used by the benchmark's FilterPy
+        baseline, so both discretise identically)."""
+        return self._numpy.discretization(z, u, dt, self.ell)
 
     def _discrete_noise(self, u: np.ndarray, dt: float, cache: bool = True) -> np.ndarray:
-        """Qd for the discrete-model path (and the UKF): ``Q1·dt`` (euler) or the Van Loan
-        integral of Q1 over the state block (van_loan, linearised at the current z; over at
-        most one sample time, chained as Q ← ΦQΦᵀ + Q_h over a longer interval), and
-        ``Q2·dt/T`` for θ; cached per dt when ``cache`` (LTI models)."""
-        c = self.config
-        key = round(float(dt), 9)
-        store = self.__dict__.setdefault("_qd_cache", {})
-        if cache and key in store:
-            return store[key]
-        n, nx = self.n, self.nx
-        Qd = np.zeros((n, n))
-        if c.q_discretization == "van_loan":
-            x, th = self.z[:nx], self.z[nx:]
-            A = self.model.jacobians(x, u, self._p_full(th))[0]
-            Mv = np.zeros((2 * nx, 2 * nx))
-            Mv[:nx, :nx] = -A
-            Mv[:nx, nx:] = c.Q1
-            Mv[nx:, nx:] = A.T
-            # Van Loan over at most one sample time, chained over longer intervals (a gap of
-            # lost samples): e^{−A·dt} of a stiff, damped model (the rotor) overflows the
-            # cancellation for dt ≳ 16 samples and Qd came out indefinite (eigenvalues
-            # −2.5e-3 at 22 samples, 11 ms). One sample: unchanged.
-            k = max(1, int(math.ceil(dt / self.T - 1e-9)))
-            E1 = expm(Mv * (dt / k))
-            Ph = E1[nx:, nx:].T
-            Qh = Ph @ E1[:nx, nx:]
-            Qh = 0.5 * (Qh + Qh.T)
-            Qx = Qh
-            for _ in range(k - 1):
-                Qx = Ph @ Qx @ Ph.T + Qh
-            Qd[:nx, :nx] = 0.5 * (Qx + Qx.T)
-        else:
-            Qd[:nx, :nx] = c.Q1 * dt
-        Qd[nx:, nx:] = c.Q2 * dt / self.T
-        if cache:
-            if len(store) > 16:
-                store.clear()
-            store[key] = Qd
-        return Qd
+        """Qd of the discrete-model path (the rotor, the UKF) linearised at the current z
+        (:meth:`.backends.numpy_backend.NumpyBackend.discrete_noise`)."""
+        return self._numpy.discrete_noise(self.z, u, dt, cache, self.ell)
 
-    def _predict_discrete(self, u: np.ndarray, dt: float) -> None:
-        """Prediction for models with an exact discretisation hook (the rotor): the model's
-        ``discretize(dt)`` returns an object with ``step(x, u, p)`` (x at t+dt) and
-        ``jacobians(x, u, p) -> (Φ, ∂x⁺/∂p, ∂x⁺/∂u)``. No integrator, no per-step exponential;
-        Qd is cached per dt: ``Q1·dt`` (euler) or the Van Loan integral of Q1 over the state
-        block (van_loan), and ``Q2·dt/T`` for θ (the x–θ coupling of the noise within one
-        step is neglected)."""
-        if self._rotor is not None:      # compiled rotor step (config.backend), equal to 1e-9
-            return self._rotor.predict(u, dt)
-        x, th = self.z[: self.nx], self.z[self.nx:]
-        p = self._p_full(th)
-        d = self.model.discretize(dt)
-        Ad, Bpd, _ = d.jacobians(x, u, p)
-        n, nx = self.n, self.nx
-        eth = np.exp(self.Ftheta * dt)
-        Phi = np.zeros((n, n))
-        Phi[:nx, :nx] = Ad
-        Phi[:nx, nx:] = Bpd[:, self.theta_idx]
-        Phi[nx:, nx:] = np.diag(eth)
-        Qd = self._discrete_noise(u, dt)
-        self.z = np.concatenate([d.step(x, u, p), eth * th])
-        P = Phi @ self.P @ Phi.T + Qd
-        self.P = 0.5 * (P + P.T)
+    # ---------------------------------------------------------------- steps
+    def predict(self, u: np.ndarray, dt: float) -> None:
+        """Propagate z and P over ``dt`` with the input ``u`` held (eq. 2, 4–6)."""
+        self.z, self.P = self.backend.predict(self.z, self.P, u, dt, self.ell)
 
     def update(self, y: np.ndarray):
         """Measurement update with the Joseph form (eq. 7–11); returns (r, S, NIS)."""
-        if self._fast is not None:
-            out = self._fast.update(y)
-            if out is not None:
-                return out
-        if self._rotor is not None:
-            return self._rotor.update(y)
-        c = self.config
-        x, th = self.z[: self.nx], self.z[self.nx:]
-        p = self._p_full(th)
-        Cx, Cp = self.model.h_jacobians(x, p)
-        H = np.hstack([Cx, Cp[:, self.theta_idx]])
-        r = y - self.model.h(x, p)
-        PHt = self.P @ H.T
-        S = H @ PHt + c.R
-        S = 0.5 * (S + S.T)
-        K = np.linalg.solve(S, PHt.T).T
-        self.z = self.z + K @ r
-        if c.theta_min is not None:
-            self._project()
-        IKH = np.eye(self.n) - K @ H
-        P = IKH @ self.P @ IKH.T + K @ c.R @ K.T
-        self.P = 0.5 * (P + P.T)
-        nis = float(r @ np.linalg.solve(S, r))
+        self.z, self.P, r, S, nis = self.backend.update(self.z, self.P, y, self.ell)
         return r, S, nis
 
     def _project(self) -> None:
-        """Estimate projection onto the θ bounds, weighted by P⁻¹ (Simon & Chia 2002):
-        ``z ← z − P eᵢ (zᵢ − bᵢ)/Pᵢᵢ`` for each violated bound, so correlated components
-        (e.g. f_a beside a load held at Q_l ≥ 0) take up what the bound removes; the active
-        bound is then a perfect measurement, ``P ← P − P eᵢ eᵢᵀ P / Pᵢᵢ``."""
-        c = self.config
-        for j in range(self.nt):
-            i = self.nx + j
-            v = self.z[i]
-            b = c.theta_min[j] if v < c.theta_min[j] else (c.theta_max[j] if v > c.theta_max[j] else None)
-            if b is None or not self.P[i, i] > 0:
-                continue
-            Pi = self.P[:, i].copy()
-            self.z = self.z - Pi * ((v - b) / Pi[i])
-            self.z[i] = b
-            # the active bound acts as a perfect measurement θ_j = b_j
-            self.P = self.P - np.outer(Pi, Pi) / Pi[i]
-            self.P = 0.5 * (self.P + self.P.T)
+        """Projection of the estimate onto the θ bounds (:func:`.backends.numpy_backend.project`)."""
+        self.z, self.P = project(self.spec, self.z, self.P)
 
     def step(self, t: float, y, u) -> StepResult:
         """Process the measurement ``y`` at time ``t`` and store the command ``u`` applied
@@ -352,17 +229,115 @@ class ParameterEKF:
         ``config.max_gap`` after the previous one, and :class:`FilterOverflow` when finite
         but absurd data (e.g. a command of 1e300) overflows the estimate or P: the filter
         is then re-initialised (it restarts at the next sample) instead of being stuck.
-        """
-        fast = self._fast
-        if fast is not None and not fast._bounded:
-            # compiled path (config.backend): same checks, guard and overflow rule inside
-            return fast.step(t, y, u)
-        res = self._step(t, y, u)
-        if not (np.isfinite(res.nis) and np.all(np.isfinite(self.z)) and np.all(np.isfinite(self.P))):
+
+        The usual sample (a filter already started, ``t`` a Python float with
+        ``0 < t − t_prev ≤ max_gap``, y and u float64 vectors of the model's sizes) takes the
+        backend's fused step when it has one, with few Python operations, and returns a
+        :class:`PackedStepResult`; anything else, a refused or non-finite result and the NIS
+        guard go through :meth:`_step_checked` and :meth:`_finish`."""
+        fused = self._fused
+        tp = self.t
+        if (fused is None or tp is None or type(t) is not float or type(y) is not _ND
+                or type(u) is not _ND or y.dtype is not _F8 or u.dtype is not _F8
+                or y.shape != self._yshape or u.shape != self._ushape):
+            return self._step_checked(t, y, u)
+        dt = t - tp
+        if not (0.0 < dt < math.inf and dt <= self._max_gap):
+            return self._step_checked(t, y, u)
+        out = self._out
+        nis = fused(self.z, self.P, self.u, u, y, dt, True, self.ell, out)
+        if nis != nis or self._guard_on:          # not finite, input refused, or a guard
+            return self._finish(t, y, u, False, None, None, float(out[self._i_nis]))
+        if self._ell_j >= 0:
+            self._update_load_compensation()
+        o = out.copy()
+        self.t = t
+        self.u = u
+        self.steps += 1
+        r = _new(PackedStepResult)
+        r.t = t
+        r.z = o[:self.n]
+        r.nis = nis
+        r.names = self.names
+        r.output_names = self.output_names
+        r._o = o
+        r._lay = self._lay
+        return r
+
+    def _step_checked(self, t, y, u) -> StepResult:
+        """:meth:`step` for any input, every check in the plain order (gap, measurement,
+        command, time finite, time increasing). With a fused step, float64 vectors of the
+        right sizes are not checked here: the kernel checks their finiteness before it
+        touches anything, and a refusal is turned into the same error."""
+        self._check_gap(t)
+        fused = self._fused
+        if (fused is None or type(y) is not _ND or type(u) is not _ND or y.shape != self._yshape
+                or u.shape != self._ushape or y.dtype != _F8 or u.dtype != _F8):
+            y = self._check("measurement", y, self.model.ny)
+            u = self._check("command", u, self.model.nu)
+        tp = self.t
+        try:
+            tf = float(t)
+        except (TypeError, ValueError):
+            self._check_inputs(y, u)
+            raise RejectedSample(f"time stamp {t!r} is not a number") from None
+        if not math.isfinite(tf):
+            self._check_inputs(y, u)
+            raise RejectedSample(f"time stamp {t!r} is not finite")
+        dt = 1.0
+        if tp is not None:
+            dt = tf - tp
+            if not dt > 0:
+                self._check_inputs(y, u)
+                raise RejectedSample(f"time stamp {t:.6f} s is not after the previous one ({tp:.6f} s)")
+        if fused is not None:
+            out = self._out
+            fused(self.z, self.P, self.u if tp is not None else u, u, y, dt, tp is not None,
+                  self.ell, out)
+            return self._finish(tf, y, u, tp is None, None, None, float(out[self._i_nis]))
+        if tp is not None:
+            self.predict(self.u, dt)
+        r, S, nis = self.update(y)
+        return self._finish(tf, y, u, tp is None, r, S, nis)
+
+    def _check_inputs(self, y, u) -> None:
+        self._check("measurement", y, self.model.ny)
+        self._check("command", u, self.model.nu)
+
+    def _finish(self, tf, y, u, was_reset, r, S, nis) -> StepResult:
+        """The rest of a step after the backend ran: the refusal of a non-finite input (the
+        fused kernel's flag −1), the load compensation, time and command bookkeeping, the
+        NIS guard, the overflow rule (z, P and NIS finite, else re-initialise and raise
+        :class:`FilterOverflow`) and the :class:`StepResult`. ``r is None``: the outputs are
+        in the fused step's buffer."""
+        out = self._out if r is None else None
+        if out is not None and out[self._i_flag] == -1.0:
+            self._check_inputs(y, u)              # raises: y or u is not finite
+            raise AssertionError("the kernel refused a finite sample")  # pragma: no cover
+        if self._ell_j >= 0:
+            self._update_load_compensation()
+        self.t = tf
+        self.u = u
+        self.steps += 1
+        tripped = self._guard(nis)
+        if tripped:
+            ok = math.isfinite(nis)
+        elif out is not None:
+            ok = out[self._i_flag] == 1.0
+        else:
+            ok = math.isfinite(nis) and bool(np.all(np.isfinite(self.z))) and bool(np.all(np.isfinite(self.P)))
+        if not ok:
             self.reset()
-            raise FilterOverflow("the sample overflows the filter (estimate or covariance not "
-                                 "finite: absurd measurement or command): filter re-initialised")
-        return res
+            raise FilterOverflow(_OVERFLOW_MSG)
+        if out is not None:
+            o = out.copy()
+            sz, ss, sr, sS = self._slices
+            r, S = o[sr], o[sS].reshape(self._S_shape)
+            z, sigma = (o[sz], o[ss]) if not tripped else (None, None)
+        if out is None or tripped:
+            z = self.z.copy()
+            sigma = np.sqrt(np.maximum(np.diag(self.P), 0.0))
+        return StepResult(tf, z, sigma, r, S, nis, self.names, self.output_names, was_reset, tripped)
 
     def set_input(self, u) -> None:
         """Replace the stored command, the one :meth:`step` applies from the last sample's
@@ -374,8 +349,8 @@ class ParameterEKF:
         ``set_input(u)`` leaves the filter exactly as ``step(t, y, u)``. Checked as the
         command of :meth:`step` (same messages); raises :class:`RejectedSample` with the
         filter untouched. Only ``u`` is replaced (before the first step it is overwritten
-        by that step's command). Works for every backend: the compiled paths read the
-        stored command at the next step."""
+        by that step's command). Works for every backend: they read the stored command at
+        the next step."""
         self.u = self._check("command", u, self.model.nu)
 
     def _check_gap(self, t) -> None:
@@ -389,44 +364,38 @@ class ParameterEKF:
                               f"({self.t:.6f} s), more than max_gap {self.config.max_gap:g} s: "
                               f"not predicted across")
 
-    def _step(self, t: float, y, u) -> StepResult:
-        self._check_gap(t)
-        if self._fast is not None:  # compiled path (config.backend), same semantics
-            res = self._fast.step(t, y, u)
-            if res is not None:
-                return res
-        y = self._check("measurement", y, self.model.ny)
-        u = self._check("command", u, self.model.nu)
-        if not math.isfinite(t):
-            raise RejectedSample(f"time stamp {t!r} is not finite")
-        was_reset = False
-        if self.t is None:
-            was_reset = True
-        else:
-            dt = t - self.t
-            if not dt > 0:
-                raise RejectedSample(f"time stamp {t:.6f} s is not after the previous one ({self.t:.6f} s)")
-            self.predict(self.u, dt)
-        r, S, nis = self.update(y)
-        if self._ell_j >= 0:
-            self._update_load_compensation()
-        self.t = float(t)
-        self.u = u
-        self.steps += 1
-        tripped = self._guard(nis)
-        sigma = np.sqrt(np.maximum(np.diag(self.P), 0.0))
-        return StepResult(t=float(t), z=self.z.copy(), sigma=sigma, innovation=r, S=S, nis=nis,
-                          names=self.names, output_names=self.output_names, reset=was_reset,
-                          guard_tripped=tripped)
-
     def run_arrays(self, t, Y, U):
         """Run a freshly reset filter over arrays (K,), (K, ny), (K, nu) in one compiled loop:
         (Z, SIG, NIS, INN) per sample, equal to :meth:`step` sample by sample, or None when
-        that is not possible here (plain backend, bounds, NIS guard, bad or non-finite input,
-        time not increasing, a gap above ``max_gap``): then step sample by sample."""
-        if self._fast is None:
+        that is not possible here (a backend without a stream loop, NIS guard, bad or
+        non-finite input, time not increasing, a gap above ``max_gap``, a result that is
+        not finite): then step sample by sample. The filter state afterwards is that of the
+        last step."""
+        run = getattr(self.backend, "run", None)
+        c = self.config
+        m = self.model
+        if run is None or c.guard_nis > 0 or self.t is not None:
             return None
-        return self._fast.run_arrays(t, Y, U)
+        t = np.ascontiguousarray(t, float)
+        Y = np.ascontiguousarray(Y, float)
+        U = np.ascontiguousarray(U, float)
+        K = t.shape[0]
+        if (K == 0 or t.ndim != 1 or Y.shape != (K, m.ny) or U.shape != (K, m.nu)
+                or not (np.all(np.isfinite(t)) and np.all(np.isfinite(Y)) and np.all(np.isfinite(U)))):
+            return None
+        d = np.diff(t)
+        if d.size and (not np.all(d > 0) or (c.max_gap > 0 and d.max() > c.max_gap)):
+            return None
+        z0, P0 = self.z.copy(), self.P.copy()
+        got = run(t, Y, U, self.z, self.P)
+        if got is None:
+            self.z, self.P = z0, P0
+            return None
+        Z, SIG, NIS, INN, self.ell = got
+        self.t = float(t[-1])
+        self.u = U[-1].copy()
+        self.steps += K
+        return Z, SIG, NIS, INN
 
     def _guard(self, nis: float) -> bool:
         """Divergence guard: a window of NIS far above its χ² mean resets the filter."""
@@ -457,13 +426,14 @@ class ParameterEKF:
         return a
 
 
-class _Aug(StateSpaceModel):
-    """The augmented dynamics [f(x,u,θ); Fθ θ] seen by the integrator."""
+class _Aug(AugmentedDynamics):
+    """The augmented dynamics [f(x,u,θ); Fθ θ] of a filter (with its current ℓ), seen by an
+    integrator (the benchmark's FilterPy baseline)."""
 
     def __init__(self, ekf: ParameterEKF):
         self._ekf = ekf
 
-    def f(self, z, u, p):
+    def f(self, z, u, p=None):
         return self._ekf._aug_f(z, u)
 
 

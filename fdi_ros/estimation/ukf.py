@@ -11,26 +11,31 @@ through RK4 sub-steps of ``f`` otherwise; the process noise is additive with the
 the predicted (z̄⁻, P⁻), maps them through ``h`` and forms ``S``, ``P_zy``, ``K = P_zy S⁻¹``,
 ``P⁺ = P⁻ − K S Kᵀ``. Configuration, ``reset()``, ``step(t, y, u)`` and the returned
 :class:`~fdi_ros.estimation.ekf.StepResult` (estimate, σ, innovation, S, NIS) are the EKF's.
-For a linear model the UKF equals the Kalman filter exactly (tested).
+For a linear model the UKF equals the Kalman filter exactly (tested). The transform is a
+backend of :class:`ParameterEKF` (:class:`UnscentedBackend`, the protocol of
+:mod:`fdi_ros.estimation.backends.base`); checks, time handling and results are the EKF's.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from scipy.linalg import expm
 
 from ..models.base import Integrator
-from .ekf import ParameterEKF, _Aug
+from .backends.base import FilterSpec, n_substeps
+from .backends.numpy_backend import AugmentedDynamics, NumpyBackend
+from .ekf import ParameterEKF
 
 
-class UnscentedEstimator(ParameterEKF):
-    """UKF with the :class:`ParameterEKF` configuration and interface."""
+class UnscentedBackend:
+    """The unscented prediction and update (see the module doc) for one :class:`FilterSpec`."""
 
-    def __init__(self, config, model=None, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0):
+    name = "ukf"
+    step = None
+    run = None
+
+    def __init__(self, spec: FilterSpec, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0):
+        self.spec = spec
         self.alpha, self.beta, self.kappa = float(alpha), float(beta), float(kappa)
-        super().__init__(config, model)
-        n = self.n
+        n = spec.n
         lam = self.alpha ** 2 * (n + self.kappa) - n
         if not n + lam > 0:
             raise ValueError(f"UKF scaling gives n+λ = {n + lam:.3g} <= 0; raise alpha or kappa")
@@ -39,10 +44,11 @@ class UnscentedEstimator(ParameterEKF):
         self.Wc = self.Wm.copy()
         self.Wm[0] = lam / (n + lam)
         self.Wc[0] = self.Wm[0] + 1.0 - self.alpha ** 2 + self.beta
+        self._numpy = NumpyBackend(spec)       # Qd, the EKF's
 
     # ---------------------------------------------------------------- sigma points
     def _sqrt(self, P):
-        S = (self.n + self.lam) * 0.5 * (P + P.T)
+        S = (self.spec.n + self.lam) * 0.5 * (P + P.T)
         try:
             return np.linalg.cholesky(S)
         except np.linalg.LinAlgError:
@@ -58,42 +64,39 @@ class UnscentedEstimator(ParameterEKF):
         D = X - m
         return m, (D * self.Wc[:, None]).T @ D, D
 
-    # ---------------------------------------------------------------- noise
-    def _process_noise(self, u, dt):
-        # LTI model with an exact hook: cache per dt
-        return self._discrete_noise(u, dt, cache=hasattr(self.model, "discretize"))
-
     # ---------------------------------------------------------------- steps
-    def _propagate(self, Z, u, dt):
-        nx = self.nx
+    def _propagate(self, Z, u, dt, ell):
+        s = self.spec
+        nx = s.nx
         X, TH = Z[:, :nx], Z[:, nx:]
-        P = np.zeros((Z.shape[0], self.model.np_))
-        P[:, self.theta_idx] = TH
-        if hasattr(self.model, "discretize"):
-            Xn = self.model.discretize(dt).step(X, u, P)
-            return np.hstack([Xn, np.exp(self.Ftheta * dt) * TH])
-        c = self.config
-        steps = max(1, int(math.ceil(c.substeps * dt / self.T - 1e-9)))
-        integ = Integrator(c.integrator, steps)
-        aug = _Aug(self)
+        P = np.zeros((Z.shape[0], s.model.np_))
+        P[:, s.theta_idx] = TH
+        if hasattr(s.model, "discretize"):
+            Xn = s.model.discretize(dt).step(X, u, P)
+            return np.hstack([Xn, np.exp(s.Ftheta * dt) * TH])
+        c = s.config
+        integ = Integrator(c.integrator, n_substeps(c.substeps, dt, s.T))
+        aug = AugmentedDynamics(s, ell)
         return np.stack([integ(aug, z, u, None, dt) for z in Z])
 
-    def predict(self, u: np.ndarray, dt: float) -> None:
+    def predict(self, z, P, u, dt, ell=0.0):
         u = np.asarray(u, float)
-        Z = self.sigma_points(self.z, self.P)
-        Zp = self._propagate(Z, u, dt)
-        m, P, _ = self._moments(Zp)
-        P = P + self._process_noise(u, dt)
-        self.z = m
-        self.P = 0.5 * (P + P.T)
+        Z = self.sigma_points(z, P)
+        Zp = self._propagate(Z, u, dt, ell)
+        m, Pp, _ = self._moments(Zp)
+        # LTI model with an exact hook: Qd cached per dt
+        Pp = Pp + self._numpy.discrete_noise(z, u, dt, cache=hasattr(self.spec.model, "discretize"),
+                                             ell=ell)
+        return m, 0.5 * (Pp + Pp.T)
 
-    def update(self, y: np.ndarray):
-        c = self.config
-        nx = self.nx
-        Z = self.sigma_points(self.z, self.P)
-        Pp = np.zeros((Z.shape[0], self.model.np_))
-        Pp[:, self.theta_idx] = Z[:, nx:]
-        Y = self.model.h(Z[:, :nx], Pp)
+    def update(self, z, P, y, ell=0.0):
+        s = self.spec
+        c = s.config
+        nx = s.nx
+        Z = self.sigma_points(z, P)
+        Pp = np.zeros((Z.shape[0], s.model.np_))
+        Pp[:, s.theta_idx] = Z[:, nx:]
+        Y = s.model.h(Z[:, :nx], Pp)
         yhat = self.Wm @ Y
         DY = Y - yhat
         DZ = Z - self.Wm @ Z
@@ -102,8 +105,22 @@ class UnscentedEstimator(ParameterEKF):
         Pzy = (DZ * self.Wc[:, None]).T @ DY
         K = np.linalg.solve(S, Pzy.T).T
         r = np.asarray(y, float) - yhat
-        self.z = self.z + K @ r
-        P = self.P - K @ S @ K.T
-        self.P = 0.5 * (P + P.T)
+        z = z + K @ r
+        P = P - K @ S @ K.T
+        P = 0.5 * (P + P.T)
         nis = float(r @ np.linalg.solve(S, r))
-        return r, S, nis
+        return z, P, r, S, nis
+
+
+class UnscentedEstimator(ParameterEKF):
+    """UKF with the :class:`ParameterEKF` configuration and interface (``config.backend`` is
+    not used: the transform is its own backend)."""
+
+    def __init__(self, config, model=None, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0):
+        super().__init__(config, model, backend=lambda spec: UnscentedBackend(spec, alpha, beta, kappa))
+        b = self.backend
+        self.alpha, self.beta, self.kappa, self.lam, self.Wm, self.Wc = (
+            b.alpha, b.beta, b.kappa, b.lam, b.Wm, b.Wc)
+
+    def sigma_points(self, z, P):
+        return self.backend.sigma_points(z, P)

@@ -1,17 +1,16 @@
-"""Compiled (numba) closed forms of the linear and soft actuator models for the fast EKF path.
+"""Compiled (numba) closed forms of the soft actuator model: its right-hand side and Jacobians.
 
 The functions mirror :class:`~fdi_ros.models.actuator.SoftActuator` ``f`` and ``jacobians``
 expression by expression (same operation order, no fastmath), on scalars and preallocated
-arrays, so the fast estimator (:mod:`fdi_ros.estimation.fast`) computes what the plain NumPy
-path computes up to the last-bit differences of ``tanh`` and of summation order (the
+arrays, so compiled code built on them computes what the NumPy model computes up to the last-bit differences of ``tanh`` and of summation order (the
 right-hand side's anti-windup gate takes its logistics from two ``exp`` instead of three
 ``tanh``, :func:`aw_gate_g`: the same function, rounded differently; and the right-hand
 side multiplies by the reciprocals of the parameters it divides by, :data:`RECIPROCALS`:
 rounded differently too, the Jacobian divides as the NumPy model does). The
 physical parameters travel as one float array in the order of :data:`SOFT_PARAMS`
 (:func:`soft_param_array`). The linear model needs no compiled closed form: its constant
-``A``, ``Bp``, ``Bu`` are passed as arrays. This module imports numba; callers check
-:func:`available` first (``fdi_ros.estimation.fast`` does) and fall back to NumPy without it.
+``A``, ``Bp``, ``Bu`` are passed as arrays. This module imports numba when installed; callers
+check :func:`available` first and fall back to NumPy without it.
 """
 from __future__ import annotations
 
@@ -51,12 +50,10 @@ _RCP = _AWC + 1
 #: slot of ``limit_width`` in the packed array (0: the tanh limit)
 _LW = SOFT_PARAMS.index("limit_width")
 #: length of the packed parameter array: :data:`SOFT_PARAMS`, ``exp(imax/aw_di)``, the
-#: reciprocals
-NQ = _RCP + len(RECIPROCALS) + 2
-#: slots of the estimator's load compensation (``EKFConfig.load_compensation``): its rate α
-#: (set by ``fast.FastPath``; 0 = off) and its state ℓ, the fourth entry of p of
-#: ``SoftActuator`` (updated by the kernels after each measurement update)
-ELLA = NQ - 2
+#: reciprocals, the load input ℓ
+NQ = _RCP + len(RECIPROCALS) + 1
+#: slot of the known load input ℓ, the optional fourth entry of p of ``SoftActuator`` (a
+#: current carried by the drive; 0 = none): set by the caller before each evaluation
 ELL = NQ - 1
 
 
@@ -70,7 +67,7 @@ def soft_param_array(params) -> np.ndarray:
     q.append(math.exp(r) if r < 700.0 else math.inf)
     with np.errstate(divide="ignore"):
         q.extend(float(np.divide(1.0, float(getattr(params, k)))) for k in RECIPROCALS)
-    q.extend([0.0, 0.0])                  # ELLA, ELL: off (FastPath sets α)
+    q.append(0.0)                         # ELL: no load
     assert len(q) == NQ
     return np.array(q, float)
 
@@ -104,7 +101,7 @@ def aw_gate_g(q, i_ref, e):
     c·e^{∓i_ref/aw_di}`` with the constant ``c = e^{imax/aw_di}`` (``q[_AWC]``). The
     exponential taken is that of ``−|i_ref|/aw_di`` (≤ 1: no overflow; it underflows to 0
     where the far logistic is 0). Equal to the tanh form up to rounding (a few ulp; the
-    RK4 step of ``fast.py`` moved by ≤ 5e-17 of each state's range on the shipped bags);
+    compiled RK4 step moved by ≤ 5e-17 of each state's range on the shipped bags);
     the tanh form when ``c`` overflows (``imax/aw_di ≥ 700``). The divisions by aw_di and
     aw_de are products with their reciprocals (``q[_RCP + 7]``, ``q[_RCP + 8]``)."""
     c = q[_AWC]
@@ -184,19 +181,6 @@ def soft_rhs(q, u0, p0, p2, n_f, i2, n_m, n_l, s0, s_l):
     dn_m = (Kq * i_m - bm * n_m - Qcm * math.tanh(n_m * rvs) - Qg * rN) * rJm
     dn_l = (Qg - p2 - Qcl * math.tanh(N * n_l * rvs)) * rJl
     return (u0 - n_f) * rtauf, e * (1.0 - g), dn_m, dn_l, n_mN, n_l
-
-
-@njit(cache=True, nogil=True)
-def soft_f(x, off, u0, p0, p2, q, out, ooff):
-    """Soft model ``f`` for ``x[off:off+6]`` with ``f_a = p0``, ``Q_l = p2`` → ``out[ooff:ooff+6]``."""
-    d0, d1, d2, d3, d4, d5 = soft_rhs(q, u0, p0, p2, x[off], x[off + 1], x[off + 2],
-                                      x[off + 3], x[off + 4], x[off + 5])
-    out[ooff] = d0
-    out[ooff + 1] = d1
-    out[ooff + 2] = d2
-    out[ooff + 3] = d3
-    out[ooff + 4] = d4
-    out[ooff + 5] = d5
 
 
 @njit(cache=True, nogil=True)

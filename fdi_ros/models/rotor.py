@@ -579,14 +579,6 @@ class RotorModel(StateSpaceModel):
         self._disc[key] = d
         return d
 
-    def ekf_kernel(self, ekf):
-        """The compiled EKF predict/update for ``ekf`` (``config.backend`` ``numba``/``auto``;
-        :mod:`fdi_ros.models.rotor_jit`), or None: the plain path. Not for the UKF."""
-        if type(ekf).__name__ != "ParameterEKF":
-            return None
-        from .rotor_jit import kernel_for
-        return kernel_for(ekf)
-
     def with_theta_known(self, theta_known) -> "RotorModel":
         """Same matrices, another known unbalance (no re-assembly)."""
         return RotorModel(self.params, self.output_names, self.mats.reduction, theta_known, self.mats,
