@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--json", default=None)
     ap.add_argument("--label", default="")
+    ap.add_argument("--only", default="", help="run only the cases whose name contains this")
     a = ap.parse_args(argv)
 
     import fdi_ros
@@ -53,8 +54,11 @@ def main(argv=None) -> int:
     Y, U = np.tile(Y0, (reps, 1)), np.tile(U0, (reps, 1))
     tl = [float(x) for x in t]
     res = {"tree": a.label or fdi_ros.__file__}
+    key = [""]
 
     def per_step(cfg, tt, YY, UU, n=None):
+        if a.only and a.only not in key[0]:
+            return None
         e = ParameterEKF(cfg)
         n = len(tt) if n is None else n
 
@@ -66,6 +70,8 @@ def main(argv=None) -> int:
         return n / _best(go, a.repeat)
 
     def stream(cfg):
+        if a.only and a.only not in key[0]:
+            return None
         e = ParameterEKF(cfg)
 
         def go():
@@ -76,15 +82,21 @@ def main(argv=None) -> int:
     for p in ("ekf_nl", "ekf_l"):
         cfg = load_estimator(p)
         fast = dataclasses.replace(cfg, backend="numba")
-        res[f"{p}_numba_step_per_s"] = per_step(fast, tl, Y, U)
-        res[f"{p}_numba_stream_per_s"] = stream(fast)
-        res[f"{p}_numpy_step_per_s"] = per_step(dataclasses.replace(cfg, backend="numpy"), tl, Y, U, 300)
+        key[0] = f"{p}_numba_step_per_s"
+        res[key[0]] = per_step(fast, tl, Y, U)
+        key[0] = f"{p}_numba_stream_per_s"
+        res[key[0]] = stream(fast)
+        key[0] = f"{p}_numpy_step_per_s"
+        res[key[0]] = per_step(dataclasses.replace(cfg, backend="numpy"), tl, Y, U,
+                               100 if p == "ekf_nl" else 300)
     d = read_rotor_bag(bag_path("rotor_bearing_drop"))
     rd = load_params(config_path("rotor"), "estimator")
     rt = [float(x) for x in d.t]
     for be in ("numba", "numpy"):
         cfg = EKFConfig.from_dict({**rd, "backend": be})
-        res[f"rotor_{be}_step_per_s"] = per_step(cfg, rt, d.y, d.u, 1000 if be == "numba" else 300)
+        key[0] = f"rotor_{be}_step_per_s"
+        res[key[0]] = per_step(cfg, rt, d.y, d.u, 1000 if be == "numba" else 300)
+    res = {k: v for k, v in res.items() if v is not None}
     w = max(len(k) for k in res)
     for k, v in res.items():
         print(f"{k:<{w}}  {v:,.0f}" if isinstance(v, float) else f"{k:<{w}}  {v}")
