@@ -67,6 +67,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..params import FAULT_RULE, ParamError
+from ..params import by_name as schema_by_name
+from ..params import check
+from ..params import names as schema_names
+
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 FAULTS = {
@@ -111,11 +116,7 @@ class FaultRule:
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
         default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
         d = dict(d)
-        known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
-                 "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
-                 "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear",
-                 "ambiguous_load"}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - schema_names(FAULT_RULE))
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
         param = d.get("param", default[0])
@@ -124,23 +125,27 @@ class FaultRule:
         rule = d.get("rule", "threshold")
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
+        schema = schema_by_name(FAULT_RULE)
         if rule in ("threshold", "rebase", "load_baseline", "level") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
-        def num(name, lo, default_v, integer=False):
-            return setting_number(fault, d, name, lo, default_v, integer)
+        def num(name, _lo=None, default_v=None, _integer=False):
+            """The setting checked by its schema entry (fdi_ros.params.FAULT_RULE)."""
+            p = schema[name]
+            try:
+                return check(p, d.get(name, p.default if default_v is None else default_v),
+                             f"{fault}.{name}")
+            except ParamError as e:
+                raise DetectorConfigError(str(e)) from None
 
         if rule == "load_baseline" and d.get("direction", 0) not in (-1, 1):
             raise DetectorConfigError(f"{fault}.direction: the load_baseline rule needs the fault's "
                                       f"sign, +1 or -1 (a load is the opposite sign), got "
                                       f"{d.get('direction', 0)!r}")
-        if num("load_clear", 0.0, 0.5) > 1.0:
-            raise DetectorConfigError(f"{fault}.load_clear: a fraction of load_margin in [0, 1] (the "
-                                      f"load is over once the estimate is back within it), got "
-                                      f"{d['load_clear']!r}")
+        num("load_clear")
         gate_param = d.get("step_gate_param", "")
         if not isinstance(gate_param, str):
-            raise DetectorConfigError(f"{fault}.step_gate_param: expected the name of an estimate "
+            raise DetectorConfigError(f"{fault}.step_gate_param: must be the name of an estimate "
                                       f"(e.g. n_f, the filtered speed command), got {gate_param!r}")
         if num("step_gate", 0.0, 0.0) > 0 and not gate_param:
             raise DetectorConfigError(f"{fault}.step_gate: set step_gate_param, the estimate whose "
@@ -152,7 +157,7 @@ class FaultRule:
                    on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
                    warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
-                   warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)),
+                   warmup=num("warmup", 0.0, 0.1), direction=num("direction"),
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
                    step_hold=num("step_hold", 0, 0, True),
                    load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),

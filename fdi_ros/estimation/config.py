@@ -17,10 +17,31 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..models import build_model, model_kinds
+from ..params import ESTIMATOR, PLANT_ACTUATOR, ParamError
+from ..params import by_name as schema_by_name
+from ..params import check as _check
+from ..params import names as schema_names
 
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of range."""
+
+
+_E = schema_by_name(ESTIMATOR)
+
+
+def _checked(p, v, name=None):
+    """``v`` checked against the schema entry ``p`` (fdi_ros.params); ConfigError naming it."""
+    try:
+        return _check(p, v, name)
+    except ParamError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _get(name: str, d: dict):
+    """``d[name]`` or its schema default, checked."""
+    p = _E[name]
+    return _checked(p, d.get(name, p.default))
 
 
 def _matrix(name: str, v, n: int, *, psd: bool = True, pd: bool = False) -> np.ndarray:
@@ -122,11 +143,7 @@ class EKFConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "EKFConfig":
         d = _unflatten(dict(d))
-        known = {"preset", "model", "estimate", "Q1", "Q2", "R", "P0", "x0", "theta0",
-                 "theta_decay", "sample_time", "integrator", "substeps", "input_noise_std",
-                 "q_discretization", "plant", "guard_nis", "guard_window", "theta_min", "theta_max",
-                 "backend", "max_gap", "load_compensation"}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - schema_names(ESTIMATOR))
         if unknown:
             raise ConfigError(f"unknown estimator parameter(s) {unknown}")
         model_kind = d.get("model")
@@ -137,6 +154,11 @@ class EKFConfig:
         if not isinstance(plant, dict):
             raise ConfigError(f"plant: expected a map of physical parameters, got {plant!r}")
         _check_plant_signs(model_kind, plant)
+        if model_kind in ("linear", "soft"):      # the actuator's ActuatorParams: ranges
+            known_plant = schema_by_name(PLANT_ACTUATOR)
+            for k, v in plant.items():
+                if k in known_plant:
+                    _checked(known_plant[k], v, f"plant.{k}")
         try:
             model = build_model(model_kind, plant)
         except (ValueError, TypeError) as e:
@@ -152,32 +174,17 @@ class EKFConfig:
             if req not in d:
                 raise ConfigError(f"{req}: missing (required)")
         T = d.get("sample_time", getattr(getattr(model, "params", None), "T", None))
-        if isinstance(T, bool) or not isinstance(T, (int, float)) or not (T > 0 and np.isfinite(T)):
-            raise ConfigError(f"sample_time: must be a positive number, got {T!r}")
-        sub = d.get("substeps", 20)
-        if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
-            raise ConfigError(f"substeps: must be an integer >= 1, got {sub!r}")
-        integ = d.get("integrator", "rk4")
-        if integ not in ("rk4", "euler"):
-            raise ConfigError(f"integrator: must be 'rk4' or 'euler', got {integ!r}")
-        qd = d.get("q_discretization", "euler")
-        if qd not in ("euler", "van_loan"):
-            raise ConfigError(f"q_discretization: must be 'euler' or 'van_loan', got {qd!r}")
+        T = _checked(_E["sample_time"], T)
+        sub = _get("substeps", d)
+        integ = _get("integrator", d)
+        qd = _get("q_discretization", d)
         decay = _vector("theta_decay", d.get("theta_decay", 0.0), nt)
         if np.any(decay < 0) or np.any(decay >= 1):
             raise ConfigError(f"theta_decay: each value must be in [0, 1), got {decay.tolist()}")
-        ins = d.get("input_noise_std", 0.0)
-        if isinstance(ins, bool) or not isinstance(ins, (int, float)) or not (ins >= 0 and np.isfinite(ins)):
-            raise ConfigError(f"input_noise_std: must be a number >= 0, got {ins!r}")
-        gn = d.get("guard_nis", 0.0)
-        if isinstance(gn, bool) or not isinstance(gn, (int, float)) or not (gn >= 0):
-            raise ConfigError(f"guard_nis: must be a number >= 0, got {gn!r}")
-        gw = d.get("guard_window", 50)
-        if isinstance(gw, bool) or not isinstance(gw, int) or gw < 1:
-            raise ConfigError(f"guard_window: must be an integer >= 1, got {gw!r}")
-        mg = d.get("max_gap", 1.0)
-        if isinstance(mg, bool) or not isinstance(mg, (int, float)) or not (mg >= 0 and np.isfinite(mg)):
-            raise ConfigError(f"max_gap: must be a number of seconds >= 0 (0 = no limit), got {mg!r}")
+        ins = _get("input_noise_std", d)
+        gn = _get("guard_nis", d)
+        gw = _get("guard_window", d)
+        mg = _get("max_gap", d)
         bounds = {}
         for key, default in (("theta_min", -np.inf), ("theta_max", np.inf)):
             v = d.get(key)
@@ -193,9 +200,7 @@ class EKFConfig:
             bounds[key] = a
         if np.any(bounds["theta_min"] > bounds["theta_max"]):
             raise ConfigError("theta_min: must not exceed theta_max")
-        backend = d.get("backend", "numpy")
-        if backend not in ("numpy", "numba", "auto"):
-            raise ConfigError(f"backend: must be 'numpy', 'numba' or 'auto', got {backend!r}")
+        backend = _get("backend", d)
         if backend == "numba":
             from ..models.actuator_jit import available
             if not available():
@@ -204,9 +209,7 @@ class EKFConfig:
             if model_kind not in ("linear", "soft", "rotor"):
                 raise ConfigError(f"backend: no compiled path for model {model_kind!r} "
                                   "(only 'linear', 'soft' and 'rotor'); use 'numpy' or 'auto'")
-        lc = d.get("load_compensation", 0.0)
-        if isinstance(lc, bool) or not isinstance(lc, (int, float)) or not (0.0 <= lc <= 1.0):
-            raise ConfigError(f"load_compensation: must be a rate in [0, 1] (0 = off), got {lc!r}")
+        lc = _get("load_compensation", d)
         if lc > 0 and (model_kind != "soft" or "f_a" not in est):
             raise ConfigError(f"load_compensation: needs model 'soft' with 'f_a' in estimate "
                               f"(it moves the soft model's current limit by the load carried in "

@@ -22,6 +22,8 @@ import yaml
 
 #: parameters every rclpy node has; never handed to the core configuration classes
 ROS_BUILTIN_PARAMS = {"use_sim_time", "start_type_description_service"}
+#: node-level parameters declared by the helpers (input_subscription, reset_service)
+HELPER_PARAMS = {"input_timeout", "allow_reset"}
 
 
 class StartupError(Exception):
@@ -376,12 +378,60 @@ def apply_sched(priority: int, cpus=(), logger=None) -> str:
 
 
 # ----------------------------------------------------------------------------- parameters
-def declare(node, name: str, default):
-    """Declare ``name`` (if an override did not already) with dynamic typing; return its value."""
-    from rcl_interfaces.msg import ParameterDescriptor
+def descriptor(spec=None, description: str = "", read_only: bool | None = None):
+    """The ``ParameterDescriptor`` of a schema entry (``fdi_ros.params.Param``): its
+    description (with unit, range and default), ``read_only`` unless it is live, an integer or
+    floating-point range where one applies. Dynamic typing stays on (an integer is accepted
+    where a number is expected, as before); the node's own validation decides the rest."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
+    d = ParameterDescriptor(dynamic_typing=True)
+    if spec is None:
+        d.description = description
+        d.read_only = bool(read_only)
+        return d
+    text = spec.description
+    extra = [x for x in (f"unit {spec.unit}" if spec.unit else "", spec.range_text(),
+                         f"default {spec.default_shown()}") if x]
+    d.description = text + (" (" + "; ".join(extra) + ")" if extra else "")
+    d.read_only = (not spec.live) if read_only is None else bool(read_only)
+    if spec.choices:
+        d.additional_constraints = "one of " + ", ".join(str(c) for c in spec.choices)
+    elif spec.type in ("int", "int_list") and (spec.min is not None or spec.max is not None):
+        lo = int(spec.min) + (1 if spec.min_open else 0) if spec.min is not None else -2**62
+        hi = int(spec.max) - (1 if spec.max_open else 0) if spec.max is not None else 2**62
+        if spec.type == "int":
+            d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    elif spec.type == "float" and (spec.min is not None or spec.max is not None):
+        lo = float(spec.min) if spec.min is not None else -sys.float_info.max
+        hi = float(spec.max) if spec.max is not None else sys.float_info.max
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+def _schema_for(node):
+    """The parameter schema (``fdi_ros.params``) of a node: its class's ``PARAM_SCHEMA`` or
+    the node schema of its name (estimator, detector, replay)."""
+    from .. import params
+
+    sch = getattr(node, "PARAM_SCHEMA", None)
+    if sch is None:
+        kind = {"Estimator": "estimator", "DetectorNode": "detector"}.get(type(node).__name__,
+                                                                         node.get_name())
+        sch = params.NODES.get(kind, ())
+    return params.by_name(sch)
+
+
+def declare(node, name: str, default, spec=None):
+    """Declare ``name`` (if an override did not already) with dynamic typing and its schema
+    descriptor (description, range, read-only unless live); return its value."""
+    if spec is None:
+        spec = _schema_for(node).get(name)
+    desc = descriptor(spec, read_only=True) if spec is None else descriptor(spec)
     if not node.has_parameter(name):
-        node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        node.declare_parameter(name, default, desc)
+    else:
+        set_descriptor(node, name, desc)
     v = param_value(node, name, default)
     if name.endswith("_topic") or name.endswith("_topics"):
         for t in (v if isinstance(v, (list, tuple)) else [v]):
@@ -407,6 +457,25 @@ def check_topic_name(node, param: str, topic) -> None:
         raise StartupError(f"parameter '{param}': invalid topic name {topic!r}: {reason}") from None
 
 
+def set_descriptor(node, name: str, desc) -> None:
+    """Give an already declared parameter (an override declared automatically) ``desc``."""
+    try:
+        node.set_descriptor(name, desc)
+    except Exception:   # a value outside the range: the node's validation names it
+        pass
+
+
+def describe_core(node, names, schema_of, live_default=False) -> None:
+    """Descriptors for the core parameters declared from overrides (flat dotted names):
+    ``schema_of(name)`` gives the schema entry or None (then a generic read-only one)."""
+    for name in names:
+        if name in ROS_BUILTIN_PARAMS or name.startswith("qos_overrides.") or not node.has_parameter(name):
+            continue
+        spec = schema_of(name)
+        set_descriptor(node, name, descriptor(spec) if spec is not None else descriptor(
+            None, f"{name} (see docs/NODES.md)", read_only=not live_default))
+
+
 def param_value(node, name: str, default=None):
     from rclpy.exceptions import ParameterUninitializedException
 
@@ -426,7 +495,9 @@ def plain(v):
 
 def all_params(node, exclude=()) -> dict:
     """Every declared parameter except ROS built-ins and ``exclude``: flat dotted names."""
-    skip = set(exclude) | ROS_BUILTIN_PARAMS
+    skip = set(exclude) | ROS_BUILTIN_PARAMS | HELPER_PARAMS
+    if type(node).__name__ == "Estimator":        # the EKF's keys: read-only descriptors
+        describe_core(node, [n for n in node._parameters if n not in skip], _estimator_spec)
     out = {}
     for name in node._parameters:  # rclpy has no public "list all declared" accessor
         if name in skip or name.startswith("qos_overrides."):
@@ -435,6 +506,14 @@ def all_params(node, exclude=()) -> dict:
         if v is not None:
             out[name] = v
     return out
+
+
+def _estimator_spec(name: str):
+    from .. import params
+
+    if name.startswith("plant."):
+        return params.by_name(params.PLANT_ACTUATOR).get(name[len("plant."):])
+    return params.by_name(params.ESTIMATOR).get(name.split(".", 1)[0])
 
 
 def warn_unapplied_sections(node, argv) -> None:
@@ -655,3 +734,290 @@ def _f(s: str) -> float:
         return float(s)
     except (TypeError, ValueError):
         return math.nan
+
+
+# ----------------------------------------------------------------------------- inputs, reset
+class NodeMonitor:
+    """The input and reset side of a node's health, as its own statuses on ``/diagnostics``
+    (published every ``diagnostics_period`` on a steady clock, stamped with the node clock):
+
+    - ``"<node>: input"``: WARN with the reason when a subscribed input topic has publishers
+      whose QoS does not match (counted from the graph: publishers of the topic minus those
+      matched; the incompatible-QoS event names the policy) or when no message arrived on it
+      for ``input_timeout`` seconds since start or the last one; OK otherwise. Values per
+      topic: ``<topic>.messages``, ``.publishers``, ``.incompatible_publishers``,
+      ``.reliability``, ``.silent_s``.
+    - ``"<node>: reset"`` once a ``~/reset`` call was made (:func:`reset_service`): the
+      latest call (accepted or refused by ``allow_reset``), published at once and then
+      every period, with the counters ``resets`` and ``refused``.
+
+    One per node (:meth:`of`), created by the first :func:`input_subscription` or
+    :func:`reset_service`."""
+
+    def __init__(self, node):
+        import time as _time
+
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.clock import Clock, ClockType
+
+        self.node = node
+        self.topics = {}                  # topic -> dict(sub, n, last, incompatible, policy)
+        self.t0 = _time.monotonic()
+        self.timeout = float(declare(node, "input_timeout", 5.0))
+        if not (self.timeout > 0 and math.isfinite(self.timeout)):
+            raise StartupError(f"parameter 'input_timeout': must be a number > 0 (seconds), "
+                               f"got {self.timeout!r}")
+        topic = param_value(node, "diagnostics_topic", "/diagnostics") or "/diagnostics"
+        period = param_value(node, "diagnostics_period", 1.0)
+        if isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0:
+            period = 1.0
+        self.pub = node.create_publisher(DiagnosticArray, topic, 10)
+        self.reset_status = None          # (level, message, values) of the latest reset call
+        self.resets = self.refused = 0
+        self.timer = node.create_timer(float(period), self.publish,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @classmethod
+    def of(cls, node) -> "NodeMonitor":
+        mon = node.__dict__.get("_fdi_monitor")
+        if mon is None:
+            mon = node.__dict__["_fdi_monitor"] = cls(node)
+        return mon
+
+    # ------------------------------------------------------------ inputs
+    def wrap(self, topic: str, callback):
+        import inspect
+        import time as _time
+
+        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None))
+        mono = _time.monotonic
+        try:
+            two = len(inspect.signature(callback).parameters) == 2
+        except (TypeError, ValueError):
+            two = False
+        if two:
+            def cb(msg, info):
+                st["n"] += 1
+                st["last"] = mono()
+                callback(msg, info)
+        else:
+            def cb(msg):
+                st["n"] += 1
+                st["last"] = mono()
+                callback(msg)
+        return cb
+
+    def on_incompatible(self, topic: str, event) -> None:
+        from rclpy.qos import QoSPolicyKind
+
+        try:
+            pol = QoSPolicyKind(event.last_policy_kind).name.lower()
+        except Exception:
+            pol = str(getattr(event, "last_policy_kind", "?"))
+        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None))
+        st["policy"] = pol
+        self.node.get_logger().warning(
+            f"{topic}: a publisher with incompatible QoS ({pol}) is not received: "
+            f"{self._fix(topic, pol)}")
+
+    def _fix(self, topic, pol) -> str:
+        name = self.topics[topic]["sub"].topic_name if self.topics[topic]["sub"] is not None else topic
+        if pol in ("reliability", ""):
+            return (f"run this node with -p qos_overrides.{name}.subscription.reliability:=best_effort "
+                    f"(matches best-effort and reliable publishers)")
+        return f"set qos_overrides.{name}.subscription.{pol} to match the publisher"
+
+    def problems(self):
+        """[(topic, reason)] of the inputs now (incompatible publishers, silence)."""
+        import time as _time
+
+        out = []
+        now = _time.monotonic()
+        for topic, st in self.topics.items():
+            sub = st["sub"]
+            if sub is None:
+                continue
+            name = sub.topic_name
+            try:
+                matched = sub.get_publisher_count()
+                total = self.node.count_publishers(name)
+            except Exception:
+                matched = total = 0
+            st["publishers"], st["incompatible"] = matched, max(0, total - matched)
+            if st["incompatible"]:
+                out.append((topic, f"{st['incompatible']} publisher(s) of {name} with incompatible "
+                                   f"QoS ({st['policy'] or 'reliability'}) not received: "
+                                   f"{self._fix(topic, st['policy'])}"))
+            silent = now - (st["last"] if st["last"] is not None else self.t0)
+            st["silent"] = silent
+            if silent >= self.timeout:
+                what = "since start" if st["last"] is None else "since the last one"
+                out.append((topic, f"no message on {name} for {silent:.1f} s {what} "
+                                   f"({matched} publisher(s) matched)"))
+        return out
+
+    # ------------------------------------------------------------ reset
+    def reset_event(self, accepted: bool, text: str) -> None:
+        if accepted:
+            self.resets += 1
+        else:
+            self.refused += 1
+        self.reset_status = (0 if accepted else 1, text)
+        self.publish(only_reset=True)
+
+    # ------------------------------------------------------------ publishing
+    def publish(self, only_reset: bool = False) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+        node = self.node
+        prefix = status_prefix(node)
+        hw = param_value(node, "hardware_id", "") or ""
+        sts = []
+        if self.topics and not only_reset:
+            probs = self.problems()
+            pairs = []
+            for topic, st in self.topics.items():
+                rel = "?"
+                if st["sub"] is not None:
+                    try:
+                        rel = st["sub"].qos_profile.reliability.name.lower()
+                    except Exception:
+                        pass
+                pairs += [(f"{topic}.messages", str(st["n"])),
+                          (f"{topic}.publishers", str(st.get("publishers", 0))),
+                          (f"{topic}.incompatible_publishers", str(st.get("incompatible", 0))),
+                          (f"{topic}.reliability", rel), (f"{topic}.silent_s", st.get("silent", math.nan))]
+            lv = DiagnosticStatus.WARN if probs else DiagnosticStatus.OK
+            msg = "; ".join(r for _, r in probs) if probs else "inputs received"
+            sts.append(DiagnosticStatus(level=lv, name=f"{prefix}: input", hardware_id=hw, message=msg,
+                                        values=key_values(pairs + [("input_timeout", self.timeout)])))
+        if self.reset_status is not None:
+            lv, text = self.reset_status
+            sts.append(DiagnosticStatus(level=level_bytes(lv), name=f"{prefix}: reset", hardware_id=hw,
+                                        message=text, values=key_values(
+                                            [("resets", str(self.resets)), ("refused", str(self.refused)),
+                                             ("allow_reset", str(param_value(node, "allow_reset", True)).lower())])))
+        if not sts:
+            return
+        arr = DiagnosticArray()
+        arr.header.stamp = node.get_clock().now().to_msg()
+        arr.status = sts
+        self.pub.publish(arr)
+
+
+def input_subscription(node, msg_type, topic: str, callback, qos, raw: bool = False, **kw):
+    """``node.create_subscription`` for an input topic, watched by the node's
+    :class:`NodeMonitor`: its QoS (``qos``, reliable keep-last as before) is overridable with
+    rclpy's standard parameters ``qos_overrides./<topic>.subscription.{reliability,depth,
+    history}`` (e.g. ``best_effort``, which matches best-effort and reliable publishers), an
+    incompatible-QoS event is logged with that fix, and ``"<node>: input"`` turns WARN with
+    the reason while a publisher does not match or no message came for ``input_timeout``."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.qos_overriding_options import QoSOverridingOptions
+
+    mon = NodeMonitor.of(node)
+    events = SubscriptionEventCallbacks(incompatible_qos=lambda ev: mon.on_incompatible(topic, ev))
+    sub = node.create_subscription(msg_type, topic, mon.wrap(topic, callback), qos, raw=raw,
+                                   event_callbacks=events,
+                                   qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+                                   **kw)
+    mon.topics[topic]["sub"] = sub
+    return sub
+
+
+def reset_service(node, callback, name: str = "~/reset"):
+    """The node's ``~/reset`` (``std_srvs/Trigger``) behind the read-only ``allow_reset``
+    switch (false: every call is refused with the reason). Every call, accepted or refused,
+    is logged and published at once as ``"<node>: reset"`` on /diagnostics
+    (:class:`NodeMonitor`); ``callback(request, response)`` does the reset."""
+    from std_srvs.srv import Trigger
+
+    allow = declare(node, "allow_reset", True)
+    if not isinstance(allow, bool):
+        raise StartupError(f"parameter 'allow_reset': must be true or false, got {allow!r}")
+    mon = NodeMonitor.of(node)
+
+    def on_call(request, response):
+        stamp = node.get_clock().now().nanoseconds / 1e9
+        if not allow:
+            response.success = False
+            response.message = "reset refused: parameter allow_reset is false"
+            node.get_logger().warning(f"~/reset call refused at {stamp:.3f} s (allow_reset is false)")
+            mon.reset_event(False, f"reset refused at t={stamp:.3f} s (allow_reset false)")
+            return response
+        response = callback(request, response)
+        node.get_logger().warning(f"~/reset called at {stamp:.3f} s: {response.message}")
+        mon.reset_event(True, f"reset by a ~/reset call at t={stamp:.3f} s: {response.message}")
+        return response
+
+    return node.create_service(Trigger, name, on_call)
+
+
+# ----------------------------------------------------------------------------- diagnostic_updater style
+LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class WorstLatch:
+    """What a diagnostic_updater-style publisher reports per status, from a stream of
+    per-sample levels (ROS-free).
+
+    A report carries the *worst* level since the previous periodic report, so a level held
+    for one sample between two reports is still in the next one: the aggregator and
+    rqt_robot_monitor, which show the latest status at 1 Hz, see every alarm. With it: that
+    episode's onset (the stamp at which the worst level began, also when that was before
+    the window), the last stamp at that level, and its peak (largest statistic at the worst
+    level, its stamp and estimate). :meth:`update` returns True when the reported level of
+    any key *rises* (publish at once); the reported level falls only at a periodic report
+    (:meth:`roll`), so every level stays visible for at least one period."""
+
+    __slots__ = ("items",)
+
+    def __init__(self):
+        self.items = {}
+
+    def update(self, key, level: int, t: float, statistic: float, estimate: float, message: str,
+               status=None) -> bool:
+        it = self.items.get(key)
+        if it is None:
+            it = self.items[key] = dict(now=level, since=t, worst=-1, onset=t, end=t, peak=-math.inf,
+                                        peak_t=t, peak_est=math.nan, msg=message, n=0, status=status)
+        if level != it["now"]:
+            it["now"], it["since"] = level, t
+        it["n"] += 1
+        it["t"] = t
+        it["status"] = status
+        it["last_msg"] = message
+        raised = level > it["worst"]
+        if raised:
+            it.update(worst=level, onset=it["since"], end=t, peak=-math.inf, msg=message)
+        if level == it["worst"]:
+            it["end"] = t
+            if statistic == statistic and (statistic > it["peak"] or it["peak"] == -math.inf):
+                it.update(peak=statistic, peak_t=t, peak_est=estimate, msg=message)
+        return raised
+
+    def report(self, key) -> tuple:
+        """(reported level, message, [(key, value)]) of ``key`` now."""
+        it = self.items[key]
+        worst, now = it["worst"], it["now"]
+        msg = it.get("last_msg", it["msg"])
+        if worst > now:
+            msg = (f"{LEVEL_NAMES.get(worst, worst)} since the last report, from t={it['onset']:.3f} "
+                   f"to {it['end']:.3f} s: {it['msg']}; now {LEVEL_NAMES.get(now, now)}: {msg}")
+        peak = it["peak"] if it["peak"] != -math.inf else math.nan
+        return worst, msg, [("level_now", str(now)), ("worst_onset", it["onset"]),
+                            ("worst_end", it["end"]), ("peak_statistic", peak),
+                            ("peak_time", it["peak_t"] if peak == peak else math.nan),
+                            ("peak_estimate", it["peak_est"] if peak == peak else math.nan),
+                            ("samples", str(it["n"]))]
+
+    def roll(self) -> None:
+        """After a periodic report: the next window starts with the current level."""
+        for it in self.items.values():
+            it.update(worst=it["now"], onset=it["since"], end=it.get("t", it["end"]), n=0,
+                      peak=-math.inf, msg=it.get("last_msg", it["msg"]))
+            st = it["status"]
+            if st is not None and it["now"] == it["worst"]:
+                stat = getattr(st, "statistic", math.nan)
+                if stat == stat:
+                    it.update(peak=stat, peak_t=it["end"], peak_est=getattr(st, "estimate", math.nan))

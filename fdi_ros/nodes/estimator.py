@@ -27,8 +27,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..pairing import DROP, FINAL, NOTE, RESET, STEP, StreamPairer
-from ._common import (apply_sched, key_values, level_bytes, run_node, stamp_ns, status_prefix,
-                      warn_unapplied_sections)
+from ._common import (apply_sched, input_subscription, key_values, level_bytes, reset_service,
+                      run_node, stamp_ns, status_prefix, warn_unapplied_sections)
 from .estimator_params import (DEFAULT_PRESET, NODE_PARAMS, PROG, build_config,  # noqa: F401
                                declare_params, pairing_config)
 from .estimator_publish import problem, publish_estimate
@@ -69,11 +69,11 @@ class Estimator(Node):
         # the composed pair's intra-process handoff (pair.py); None: over DDS only
         self.local, self.local_state, self.local_copies, self.n_handed = None, "off (standalone)", None, 0
         raw = parse is not None
-        self.meas_sub = self.create_subscription(
-            JointState, p["measurement_topic"], lambda m: self._on_msg(self.on_measurement, m), qos, raw=raw)
-        self.cmd_sub = self.create_subscription(
-            JointState, p["command_topic"], lambda m: self._on_msg(self.on_command, m), qos, raw=raw)
-        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.meas_sub = input_subscription(
+            self, JointState, p["measurement_topic"], lambda m: self._on_msg(self.on_measurement, m), qos, raw=raw)
+        self.cmd_sub = input_subscription(
+            self, JointState, p["command_topic"], lambda m: self._on_msg(self.on_command, m), qos, raw=raw)
+        reset_service(self, self.on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
         self.create_timer(p["diagnostics_period"], self.publish_status, clock=steady)

@@ -4,8 +4,9 @@ The product's ``fdi monitor`` starts its nodes with it, instead of ``ros2 launch
 available from pip); the integration tests and ``bench/`` reuse it. ``NodeProcess`` starts ``python -m fdi_ros.cli <node> --ros-args …`` with a copy of
 ``os.environ`` (the ROS wheels re-exec Python to set ``LD_LIBRARY_PATH``) and stops it with
 SIGINT. ``Listener`` runs its own rclpy context and executor thread, records every
-``DiagnosticArray`` on ``/diagnostics`` (and optionally the estimate topic) with its arrival
-time, and offers ``wait_for(predicate, timeout)`` on a condition variable, so callers wait
+``DiagnosticArray`` on ``/diagnostics`` (``diagnostics``), on the detectors' per-decision
+``fdi/status`` topics (``decisions``; ``statuses(..., source="decisions")``) and optionally on
+the estimate topics, with its arrival time, and offers ``wait_for(predicate, timeout)`` on a condition variable, so callers wait
 on conditions, never on fixed sleeps. ``write_params_file`` writes a ``/**/<node>`` parameter
 file (applies in every namespace).
 """
@@ -92,7 +93,8 @@ class Listener:
     """In-process subscriber recording ``/diagnostics`` (and optionally estimates)."""
 
     def __init__(self, domain_id: int | None = None, diagnostics_topic: str = "/diagnostics",
-                 estimate_topics=(), depth: int = 10000, name: str = "fdi_listener"):
+                 estimate_topics=(), depth: int = 10000, name: str = "fdi_listener",
+                 status_topics=("fdi/status",)):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -111,6 +113,9 @@ class Listener:
         self.estimates = {}        # topic -> [(arrival, DiagnosticArray)]
         self.diag_sub = self.node.create_subscription(
             DiagnosticArray, diagnostics_topic, lambda m: self._add(self.diagnostics, m), qos)
+        self.decisions = []        # (arrival, DiagnosticArray) of every status topic
+        self.status_subs = {t: self.node.create_subscription(
+            DiagnosticArray, t, lambda m: self._add(self.decisions, m), qos) for t in status_topics}
         self.est_subs = {}
         for t in estimate_topics:
             self.estimates[t] = []
@@ -150,12 +155,13 @@ class Listener:
                     raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
                 self.cond.wait(min(left, 0.1))
 
-    def statuses(self, prefix: str | None = None, since: int = 0):
-        """[(arrival, stamp_ns, DiagnosticStatus)] of /diagnostics, optionally by name prefix."""
+    def statuses(self, prefix: str | None = None, since: int = 0, source: str = "diagnostics"):
+        """[(arrival, stamp_ns, DiagnosticStatus)] of /diagnostics (``source="decisions"``:
+        of the status topics, every decision), optionally by name prefix."""
         from ._common import stamp_ns
 
         with self.cond:
-            items = list(self.diagnostics[since:])
+            items = list(getattr(self, source)[since:])
         out = []
         for arr_t, m in items:
             st = stamp_ns(m.header.stamp)
