@@ -246,11 +246,24 @@ class _RawListener:
         holder.append(self.node.create_subscription(msg_type, topic, cb, self.qos, raw=True))
         self.subs[topic] = holder[0]
 
-    def watch_diagnostics(self, topic="/diagnostics"):
+    def watch_diagnostics(self, topic="/diagnostics", status_topics=("fdi/status",)):
+        """The estimators' statuses from ``topic`` (the latest per node) and every detector
+        decision from ``status_topics`` (the detectors' per-sample stream)."""
         from diagnostic_msgs.msg import DiagnosticArray
 
         from fdi_ros.nodes.cdr import parse_array
         diag, est, lock = self.diag, self.est, self.lock
+
+        def handle_status(b, info):
+            p = peek_array(b)
+            if p is None:
+                return
+            pre = p[1].split(":", 1)[0]
+            if pre.endswith("estimator"):
+                arr = parse_array(b)
+                if arr and arr[2]:
+                    with lock:
+                        est[pre] = arr[2][0][4]
 
         def handle(b, info):
             p = peek_array(b)
@@ -258,15 +271,11 @@ class _RawListener:
                 return
             st, name = p
             pre = name.split(":", 1)[0]
-            if pre.endswith("estimator"):
-                arr = parse_array(b)
-                if arr and arr[2]:
-                    with lock:
-                        est[pre] = arr[2][0][4]
-                return
             with lock:
                 diag.append((info["received_timestamp"], st, pre, info["source_timestamp"]))
-        self._subscribe(topic, DiagnosticArray, handle)
+        self._subscribe(topic, DiagnosticArray, handle_status)
+        for t in status_topics:
+            self._subscribe(t, DiagnosticArray, handle)
 
     def watch_stamps(self, topic, msg_type):
         d = self.stamps.setdefault(topic, {})
@@ -493,8 +502,8 @@ def run_multi(tmp: str, quick: bool, pairs: int = 10) -> dict:
     n = continuous_bag(bag, seconds)
     pfile = _node_params(tmp)
     lis = _RawListener(name="fdi_bench_multi")
-    lis.watch_diagnostics()
     nss = [f"act{i}" for i in range(pairs)]
+    lis.watch_diagnostics(status_topics=[f"/{ns}/fdi/status" for ns in nss])
     for ns in nss:    # publication times of the measurements; the commands only counted as matched
         lis.watch_stamps(f"/{ns}/actuator/joint_states", JointState)
         lis.quiet(f"/{ns}/actuator/speed_command", JointState)

@@ -103,7 +103,7 @@ def main(argv=None) -> int:
             for run in range(a.runs):
                 st0 = lis.statuses("estimator: filter")
                 v0 = status_values(st0[-1][2]) if st0 else {}
-                mark = len(lis.diagnostics)
+                mark = len(lis.decisions)
                 mark_e = len(lis.estimates.get("fdi/estimate", []))
                 cpu0 = {n: _proc_cpu(p.proc.pid) for n, p in (("est", est), ("det", det))}
                 ch0 = _children_cpu()
@@ -123,12 +123,12 @@ def main(argv=None) -> int:
                 # wait until the detector has gone quiet (all queued estimates handled)
                 last, t_quiet = -1, time.monotonic()
                 while time.monotonic() - t_quiet < 3.0:
-                    n = sum(1 for _, _, s in lis.statuses("detector: ", since=mark) if s.level != b"\x03")
+                    n = sum(1 for _, _, s in lis.statuses("detector: ", since=mark, source="decisions") if s.level != b"\x03")
                     if n != last:
                         last, t_quiet = n, time.monotonic()
                     time.sleep(0.2)
                 stamps, first_err = {}, {}
-                for t_arr, st, s in lis.statuses("detector: ", since=mark):
+                for t_arr, st, s in lis.statuses("detector: ", since=mark, source="decisions"):
                     if s.level != b"\x03":
                         stamps.setdefault(st, t_arr)
                     if s.level == b"\x02":

@@ -294,7 +294,7 @@ DETECTOR = {"hardware_id": "industrial_actuator", "stale_timeout": 1.0,
 
 def _det_levels(lis, since, prefix="detector: "):
     out = {}
-    for _, st, s in lis.statuses(prefix, since=since):
+    for _, st, s in lis.statuses(prefix, since=since, source="decisions"):
         if s.level != STALE:
             out.setdefault(st, {})[s.name[len(prefix):]] = (s.level[0], float(status_values(s)["estimate"]),
                                                             float(status_values(s)["sigma"]))
@@ -312,7 +312,7 @@ def test_estimator_killed_gives_stale_then_recovers(ros_env, tmp_path):
              for n in ("estimator", "detector")}
     try:
         wait_up(lis, procs.values(), n_diag=2)
-        mark = len(lis.diagnostics)
+        mark = len(lis.decisions)
         rp = replay(bag, tmp_path, 0.25)                    # 12 s of replay
         t_kill = stamps[0] + 600_000_000
         lis.wait_for(lambda: any(st >= t_kill for st in _det_levels(lis, mark)), 60, "0.6 s diagnosed")
@@ -323,18 +323,18 @@ def test_estimator_killed_gives_stale_then_recovers(ros_env, tmp_path):
         names = {f"detector: {lb}" for lb in LABEL.values()}
 
         def stale_all():
-            got = {s.name: a for a, _, s in lis.statuses("detector: ", since=mark)
+            got = {s.name: a for a, _, s in lis.statuses("detector: ", since=mark, source="decisions")
                    if s.level == STALE and a > last_est}
             return got if names <= set(got) else None
         got = lis.wait_for(stale_all, 5, "every fault STALE")
         delays = {n: a - last_est for n, a in got.items()}
         print(f"STALE after the last estimate: {delays} (stale_timeout 1.0 s)")
         assert all(0.95 <= d <= 1.0 + 0.4 for d in delays.values()), delays
-        st = [s for _, _, s in lis.statuses("detector: ", since=mark) if s.level == STALE][-1]
+        st = [s for _, _, s in lis.statuses("detector: ", since=mark, source="decisions") if s.level == STALE][-1]
         assert "no estimate received" in st.message
         # restart: the detector returns to levels computed from the data
         n_est = len(lis.estimates["fdi/estimate"])
-        mark2 = len(lis.diagnostics)
+        mark2 = len(lis.decisions)
         procs["estimator"] = NodeProcess("estimator", ["--params-file", str(f)], log_dir=tmp_path,
                                          name="estimator2")
         assert rp.wait(60) == 0, rp.output()
@@ -379,13 +379,13 @@ def test_detector_restart_mid_replay_no_false_alarms(ros_env, tmp_path):
              for n in ("estimator", "detector")}
     try:
         wait_up(lis, procs.values(), n_diag=2)
-        mark = len(lis.diagnostics)
+        mark = len(lis.decisions)
         rp = replay(bag, tmp_path, 0.5)
         t_kill = stamps[0] + 1_000_000_000
         lis.wait_for(lambda: any(st >= t_kill for st in _det_levels(lis, mark)), 60, "1 s diagnosed")
         procs["detector"].proc.kill()
         procs["detector"].proc.wait(10)
-        mark2 = len(lis.diagnostics)
+        mark2 = len(lis.decisions)
         procs["detector"] = NodeProcess("detector", ["--params-file", str(f)], log_dir=tmp_path,
                                         name="detector2")
         assert rp.wait(60) == 0, rp.output()

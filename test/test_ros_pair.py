@@ -77,7 +77,7 @@ def copies_done(p, ns="", handed=None):
 def assert_once(p, mark, ns=""):
     """Every detector status (but STALE) since ``mark`` once per stamp and name."""
     c = Counter((st, s.name) for _, st, s in p.listener.statuses((ns + "/" if ns else "") + "detector: ",
-                                                                   since=mark) if s.level != b"\x03")
+                                                                   since=mark, source="decisions") if s.level != b"\x03")
     dup = sorted(k for k, n in c.items() if n > 1)
     assert not dup, f"{len(dup)} statuses published more than once, e.g. {dup[:3]}"
     return c
@@ -86,7 +86,7 @@ def assert_once(p, mark, ns=""):
 @pytest.mark.parametrize("name", ["set4", "set3", "set1"])
 def test_pair_matches_offline(pair, name):
     bag = _bag(name)
-    mark = len(pair.listener.diagnostics)
+    mark = len(pair.listener.decisions)
     handed = int(estimator_status(pair).get("intra_process_handed", "0"))
     rp = pair.replay(bag, rate=10.0)
     assert_replay_ok(rp)
@@ -124,9 +124,9 @@ def test_pair_other_publisher_still_diagnosed(pair):
     try:
         # the pair's detector and this listener's own estimate subscription
         lis.wait_for(lambda: pub.get_subscription_count() >= 2, 30, "the pair's detector to match")
-        mark = len(lis.diagnostics)
+        mark = len(lis.decisions)
         pub.publish(msg)
-        got = lis.wait_for(lambda: [s for _, st, s in lis.statuses("detector: ", since=mark)
+        got = lis.wait_for(lambda: [s for _, st, s in lis.statuses("detector: ", since=mark, source="decisions")
                                     if st == stamp and s.level != b"\x03"], 30,
                            "the diagnosis of the other publisher's estimate")
         assert {s.name for s in got} == {"detector: actuator current", "detector: position sensor"}
@@ -150,7 +150,7 @@ def test_pair_stale_after_replay_stops(pair):
 
 def test_pair_reset_service(pair):
     """The estimator's ~/reset: the next bag matches offline through the handoff, once each."""
-    mark = len(pair.listener.diagnostics)
+    mark = len(pair.listener.decisions)
     _reset_service_check(pair)
     copies_done(pair)
     assert_once(pair, mark)
@@ -167,7 +167,7 @@ def test_pair_in_a_namespace(ros_env, tmp_path, executor, intra, raw):
                                  "-p", f"raw_cdr:={raw}"])
     try:
         bag = _bag("set4")
-        mark = len(p.listener.diagnostics)
+        mark = len(p.listener.decisions)
         rp = p.replay(bag, ns="left_arm", rate=10.0)
         assert_replay_ok(rp)
         assert_same(p.collect(mark, bag_stamps(bag), ns="left_arm"), reference(bag, p.est, p.det))
@@ -179,7 +179,7 @@ def test_pair_in_a_namespace(ros_env, tmp_path, executor, intra, raw):
             assert v["intra_process"].startswith("off (intra_process false)") and \
                 "intra_process_handed" not in v, v
         assert len(assert_once(p, mark, ns="left_arm")) == 2 * 300
-        names = {s.name for _, _, s in p.listener.statuses(since=mark)}
+        names = {s.name for _, _, s in p.listener.statuses()}
         assert {"left_arm/detector: actuator current", "left_arm/estimator: filter"} <= names
         assert not any(n.startswith(("detector:", "estimator:")) for n in names)
     finally:
@@ -195,7 +195,7 @@ def test_pair_pinned_to_one_cpu(ros_env, tmp_path):
     p = PairPipeline(tmp_path, extra_args=["-p", f"cpu_affinity:=[{cpu}]"])
     try:
         bag = _bag("set4")
-        mark = len(p.listener.diagnostics)
+        mark = len(p.listener.decisions)
         rp = p.replay(bag, rate=10.0)
         assert_replay_ok(rp)
         assert_same(p.collect(mark, bag_stamps(bag)), reference(bag, p.est, p.det))
@@ -228,7 +228,7 @@ def test_pair_bad_input_same_as_separate_nodes(ros_env, tmp_path):
     p.start("estimator")
     try:
         p.wait_ready()
-        mark = len(p.listener.diagnostics)
+        mark = len(p.listener.decisions)
         rp = p.replay(bag, rate=1.0)
         assert_replay_ok(rp)
         want = dict(measurements=92, processed=85, rejected=5, duplicates=1, out_of_order=0,
@@ -243,7 +243,7 @@ def test_pair_bad_input_same_as_separate_nodes(ros_env, tmp_path):
         c = assert_once(p, mark)
         stamps = {st for st, _ in c}
         assert len(stamps) == 85 and len(c) == 2 * 85
-        for _, st, s in p.listener.statuses("detector: ", since=mark):
+        for _, st, s in p.listener.statuses("detector: ", since=mark, source="decisions"):
             if s.level != b"\x03":
                 assert math.isfinite(float(status_values(s)["estimate"])), (st, s)
     finally:

@@ -70,7 +70,8 @@ class Pipeline:
             "estimator": dict(self.est, diagnostics_period=0.2, pairing_timeout=1.0),
             "detector": self.det})
         self.listener = listener or Listener(estimate_topics=[
-            (ns + "/" if ns else "") + "fdi/estimate" for ns in namespaces])
+            (ns + "/" if ns else "") + "fdi/estimate" for ns in namespaces], status_topics=[
+            (ns + "/" if ns else "") + "fdi/status" for ns in namespaces])
         self.namespaces = list(namespaces)
         self.extra = list(extra_args)
         self.procs = {}
@@ -108,7 +109,8 @@ class Pipeline:
                 # STALE status before the first estimate proves it (not under sim time: its
                 # clock stands still until /clock, so it says nothing before the replay)
                 if "use_sim_time:=true" not in self.extra and not any(
-                        True for _ in self.listener.statuses((ns + "/" if ns else "") + "detector: ")):
+                        True for _ in self.listener.statuses((ns + "/" if ns else "") + "detector: ",
+                                                         source="decisions")):
                     return False
             return True
         self.listener.wait_for(ready, timeout, "estimator and detector to be up and matched")
@@ -127,11 +129,11 @@ class Pipeline:
 
         def done():
             self._check_alive()
-            return any(st == last for _, st, s in self.listener.statuses(prefix, since=mark)
+            return any(st == last for _, st, s in self.listener.statuses(prefix, since=mark, source="decisions")
                        if s.level != b"\x03")
         self.listener.wait_for(done, timeout, f"diagnostics of the last sample ({ns or 'root'})")
         seq = {}
-        for _, st, s in self.listener.statuses(prefix, since=mark):
+        for _, st, s in self.listener.statuses(prefix, since=mark, source="decisions"):
             if s.level == b"\x03":
                 continue
             v = status_values(s)
@@ -183,7 +185,7 @@ def pipe(ros_module_env, tmp_path_factory):
 def test_replay_matches_offline(pipe, name):
     bag = _bag(name)
     stamps = bag_stamps(bag)
-    mark = len(pipe.listener.diagnostics)
+    mark = len(pipe.listener.decisions)
     t0 = time.monotonic()
     rp = pipe.replay(bag, rate=10.0)
     assert_replay_ok(rp)
@@ -220,16 +222,16 @@ def test_thresholds_give_transitions(pipe):
 def test_stale_after_replay_stops(pipe):
     bag = _bag("set4")
     stamps = bag_stamps(bag)
-    mark = len(pipe.listener.diagnostics)
+    mark = len(pipe.listener.decisions)
     rp = pipe.replay(bag, rate=10.0)
     assert_replay_ok(rp)
     pipe.collect(mark, stamps)
     prefix = "detector: "
 
-    last_ok = max(a for a, st, s in pipe.listener.statuses(prefix, since=mark) if s.level != b"\x03")
+    last_ok = max(a for a, st, s in pipe.listener.statuses(prefix, since=mark, source="decisions") if s.level != b"\x03")
 
     def stale_seen():
-        return [a for a, st, s in pipe.listener.statuses(prefix, since=mark)
+        return [a for a, st, s in pipe.listener.statuses(prefix, since=mark, source="decisions")
                 if s.level == b"\x03" and a > last_ok]
     pipe.listener.wait_for(stale_seen, STALE_TIMEOUT + 5, "STALE")
     first_stale = min(stale_seen())
@@ -238,7 +240,7 @@ def test_stale_after_replay_stops(pipe):
     # never before the timeout; after it by the check period plus scheduling delay (1.03-1.09 s
     # on a quiet machine, 1.42 s seen at load 12-17 on 2 cores)
     assert STALE_TIMEOUT - 0.05 <= delay <= STALE_TIMEOUT + 0.75
-    s = [s for a, st, s in pipe.listener.statuses(prefix, since=mark)
+    s = [s for a, st, s in pipe.listener.statuses(prefix, since=mark, source="decisions")
          if s.level == b"\x03" and a > last_ok][0]
     v = status_values(s)
     assert v["level"] == "3" and "no estimate" in s.message and s.hardware_id == "industrial_actuator"
@@ -258,7 +260,7 @@ def test_reset_service(pipe):
         10, "service_resets = 1 in the estimator status")
     # after a reset the filter restarts cleanly: the next bag still matches offline
     bag = _bag("set2")
-    mark = len(pipe.listener.diagnostics)
+    mark = len(pipe.listener.decisions)
     rp = pipe.replay(bag, rate=10.0)
     assert_replay_ok(rp)
     assert_same(pipe.collect(mark, bag_stamps(bag)), reference(bag, pipe.est, pipe.det))
@@ -267,17 +269,17 @@ def test_reset_service(pipe):
 def test_estimator_restart_mid_bag_recovers(pipe):
     bag = _bag("set4")
     stamps = bag_stamps(bag)
-    mark = len(pipe.listener.diagnostics)
+    mark = len(pipe.listener.decisions)
     rp = pipe.replay(bag, rate=0.4)         # 7.5 s of replay: time to restart
     t_kill = stamps[0] + 500_000_000
 
     def reached():
-        return any(st >= t_kill for _, st, s in pipe.listener.statuses("detector: ", since=mark)
+        return any(st >= t_kill for _, st, s in pipe.listener.statuses("detector: ", since=mark, source="decisions")
                    if s.level != b"\x03")
     pipe.listener.wait_for(reached, 60, "0.5 s of bag time diagnosed")
     old = pipe.procs[("", "estimator")]
     assert old.stop() == 0, old.output()
-    mark2 = len(pipe.listener.diagnostics)
+    mark2 = len(pipe.listener.decisions)
     n_est = len(pipe.listener.estimates["fdi/estimate"])
     pipe.start("estimator")
     assert_replay_ok(rp)
@@ -326,7 +328,7 @@ def test_use_sim_time_same_result(ros_env, tmp_path):
     try:
         for name in ("set3", "set4"):
             bag = _bag(name)
-            mark = len(p.listener.diagnostics)
+            mark = len(p.listener.decisions)
             rp = p.replay(bag, rate=10.0, extra=["-p", "publish_clock:=true"])
             assert_replay_ok(rp)
             seq = p.collect(mark, bag_stamps(bag))
@@ -343,14 +345,14 @@ def test_two_namespaces_at_once(ros_env, tmp_path):
     p = Pipeline(tmp_path, namespaces=("left_arm", "right_arm"))
     try:
         bags = {"left_arm": _bag("set4"), "right_arm": _bag("set3")}
-        mark = len(p.listener.diagnostics)
+        mark = len(p.listener.decisions)
         reps = {ns: p.replay(b, ns=ns, rate=10.0) for ns, b in bags.items()}
         for ns, rp in reps.items():
             assert_replay_ok(rp)
         for ns, b in bags.items():
             seq = p.collect(mark, bag_stamps(b), ns=ns)
             assert_same(seq, reference(b, p.est, p.det))
-        names = {s.name for _, _, s in p.listener.statuses(since=mark)}
+        names = {s.name for _, _, s in p.listener.statuses()}
         assert {"left_arm/detector: actuator current", "right_arm/detector: position sensor",
                 "left_arm/estimator: filter", "right_arm/estimator: filter"} <= names
         assert not any(n.startswith("detector:") for n in names)
@@ -381,7 +383,7 @@ def assert_published_thresholds(lis, mark, bag, est, det):
         for k in range(len(rr.t)):
             want[(int(stamps[k]), LABEL[r.fault])] = float(b[k])
     got = {}
-    for _, st, s in lis.statuses("detector: ", since=mark):
+    for _, st, s in lis.statuses("detector: ", since=mark, source="decisions"):
         if s.level != b"\x03":
             got[(st, s.name[len("detector: "):])] = float(status_values(s)["threshold"])
     assert sorted(got) == sorted(want)
@@ -414,7 +416,7 @@ def test_shipped_presets_match_fdi_eval(ros_env, tmp_path):
         p.wait_ready()
         for name in ("set4", "set3"):
             bag = _bag(name)
-            mark = len(lis.diagnostics)
+            mark = len(lis.decisions)
             rp = p.replay(bag, rate=10.0)
             assert_replay_ok(rp)
             seq = p.collect(mark, bag_stamps(bag))

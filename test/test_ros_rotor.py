@@ -95,7 +95,7 @@ def rotor_pipe(request, ros_module_env, tmp_path_factory):
 
 def _replay(lis, alive, tmp, name, n_expected):
     bag = _bag(name)
-    mark = len(lis.diagnostics)
+    mark = len(lis.decisions)
     n_est = len(lis.estimates["fdi/estimate"])
     t0 = time.monotonic()
     rp = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={RATE}", "-p", f"topics:={TOPICS}",
@@ -107,7 +107,7 @@ def _replay(lis, alive, tmp, name, n_expected):
     def done():
         alive()
         seen = {f: 0 for f in FAULTS}
-        for _, _, s in lis.statuses("detector: ", since=mark):
+        for _, _, s in lis.statuses("detector: ", since=mark, source="decisions"):
             if s.level != b"\x03":
                 seen[s.name.split(": ", 1)[1]] = seen.get(s.name.split(": ", 1)[1], 0) + 1
         return len(lis.estimates["fdi/estimate"]) - n_est >= n_expected and \
@@ -120,7 +120,7 @@ def _replay(lis, alive, tmp, name, n_expected):
                              f"estimator status {status_values(st[-1][2]) if st else None}") from None
     wall = time.monotonic() - t0
     seq = {}
-    for _, st, s in lis.statuses("detector: ", since=mark):
+    for _, st, s in lis.statuses("detector: ", since=mark, source="decisions"):
         if s.level == b"\x03":
             continue
         assert s.hardware_id == "rotor", s.hardware_id

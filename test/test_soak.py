@@ -63,19 +63,20 @@ def long_bag(path, seconds: float):
 
 
 class CompactListener(Listener):
-    """Keeps (stamp, {status name: level}) per /diagnostics message, not the messages."""
+    """Keeps the estimator's latest /diagnostics status and (stamp, {status name: level}) per
+    decision message (fdi/status), not the messages."""
 
     def _add(self, lst, msg):
         from fdi_ros.nodes._common import stamp_ns
         with self.cond:
             if lst is self.diagnostics:
                 st = msg.status
-                if st and st[0].name.startswith("estimator"):
+                if st and st[0].name.startswith("estimator: filter"):
                     self.est_status = status_values(st[0])
                     self.est_level = st[0].level[0]
                     self.est_levels.append(st[0].level[0])
-                else:
-                    lst.append((stamp_ns(msg.header.stamp), {s.name: s.level[0] for s in st}))
+            elif lst is self.decisions:
+                lst.append((stamp_ns(msg.header.stamp), {s.name: s.level[0] for s in msg.status}))
             self.cond.notify_all()
 
 
@@ -134,7 +135,7 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
                 for k, p in procs.items():
                     assert p.poll() is None, f"{k} died:\n{p.output()[-3000:]}"
                     rss[k].append((now - t2, rss_mb(p.proc.pid)))
-            return lis.diagnostics and lis.diagnostics[-1][0] == last_stamp
+            return lis.decisions and lis.decisions[-1][0] == last_stamp
         lis.wait_for(done, seconds / rate * 3 + 120, "the last sample diagnosed")
         wall = time.monotonic() - t2
         assert rp.wait(120) == 0, rp.output()[-3000:]
@@ -143,7 +144,7 @@ def test_soak_one_hour_of_bag_time(ros_env, tmp_path):
                      30, "final estimator status")
         v = lis.est_status
         with lis.cond:
-            got = list(lis.diagnostics)
+            got = list(lis.decisions)
         levels = {}
         for st, d in got:
             if 3 in d.values():

@@ -771,7 +771,8 @@ class NodeMonitor:
         period = param_value(node, "diagnostics_period", 1.0)
         if isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0:
             period = 1.0
-        self.pub = node.create_publisher(DiagnosticArray, topic, 10)
+        self._topic = topic
+        self.pub = None                   # the node's own diag_pub when it has one (publish)
         self.reset_status = None          # (level, message, values) of the latest reset call
         self.resets = self.refused = 0
         self.timer = node.create_timer(float(period), self.publish,
@@ -902,6 +903,9 @@ class NodeMonitor:
         arr = DiagnosticArray()
         arr.header.stamp = node.get_clock().now().to_msg()
         arr.status = sts
+        if self.pub is None:
+            from diagnostic_msgs.msg import DiagnosticArray as _A
+            self.pub = getattr(node, "diag_pub", None) or node.create_publisher(_A, self._topic, 10)
         self.pub.publish(arr)
 
 

@@ -213,7 +213,17 @@ def _node_class():
             for k in ("preset", "faults"):
                 if self.has_parameter(k):
                     set_descriptor(self, k, descriptor(_schema.by_name(_schema.DETECTOR_TOP)[k]))
-            for name, v in sorted(self.config.items()):
+            from ..detection.joint import JointRule
+
+            effective = {}
+            for r in self.det.rules:           # every setting of every fault, as in effect
+                sch = _schema.JOINT_RULE if isinstance(r, JointRule) else _schema.FAULT_RULE
+                for sp in sch:
+                    v = getattr(r, "params" if (sch is _schema.JOINT_RULE and sp.name == "param")
+                                else sp.name, None)
+                    effective[f"{r.fault}.{sp.name}"] = list(v) if isinstance(v, tuple) else v
+            effective.update(self.config)
+            for name, v in sorted(effective.items()):
                 spec = _rule_spec(self.det, name)
                 if spec is None or v is None or (isinstance(v, (list, tuple)) and not v):
                     continue

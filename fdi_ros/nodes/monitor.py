@@ -114,7 +114,7 @@ def main(argv=None) -> int:
     listener = None
     t_start = time.monotonic()
     try:
-        listener = Listener(name="fdi_monitor")
+        listener = Listener(name="fdi_monitor", status_topics=[(ns + "/" if ns else "") + "fdi/status"])
         procs.append(NodeProcess("estimator", ["--params-file", str(pfile)] + ros_ns, log_dir=tmp.name))
         procs.append(NodeProcess("detector", ["--params-file", str(pfile)] + ros_ns, log_dir=tmp.name))
 
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
         if dead():
             p = dead()[0]
             return fail(f"{p.node} exited with code {p.poll()}:\n{p.output().strip()}")
-        mark = len(listener.diagnostics)
+        mark = len(listener.decisions)
         replay = NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={float(a.rate)}",
                                         "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0"]
                              + ros_ns, log_dir=tmp.name)
@@ -149,8 +149,8 @@ def main(argv=None) -> int:
         n_arrays = [mark]
 
         def consume():
-            n_arrays[0] = len(listener.diagnostics)
-            new = listener.statuses(prefix, since=mark)
+            n_arrays[0] = len(listener.decisions)
+            new = listener.statuses(prefix, since=mark, source="decisions")
             for arr_t, st, s in new[seen[0]:]:
                 lv = level_int(s.level)
                 label = s.name[len(prefix):]
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
         done = False
         while time.monotonic() < deadline:
             try:
-                listener.wait_for(lambda: len(listener.diagnostics) > n_arrays[0], 0.2, "diagnostics")
+                listener.wait_for(lambda: len(listener.decisions) > n_arrays[0], 0.2, "diagnostics")
             except TimeoutError:
                 pass
             if consume():
