@@ -90,9 +90,10 @@ class Param:
 
 
 def _num(x) -> str:
-    if isinstance(x, float) and x.is_integer() and abs(x) < 1e15:
-        return repr(x)
-    return repr(x) if not isinstance(x, float) else f"{x:g}"
+    """A bound or default in words: 0 and 1 for 0.0 and 1.0, 1.2e+04 style otherwise."""
+    if isinstance(x, float):
+        return str(int(x)) if x.is_integer() and abs(x) < 1e6 else f"{x:g}"
+    return repr(x)
 
 
 def check(p: Param, v, name: str | None = None):
