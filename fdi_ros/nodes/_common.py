@@ -429,7 +429,11 @@ def declare(node, name: str, default, spec=None):
         spec = _schema_for(node).get(name)
     desc = descriptor(spec, read_only=True) if spec is None else descriptor(spec)
     if not node.has_parameter(name):
-        node.declare_parameter(name, default, desc)
+        try:
+            node.declare_parameter(name, default, desc)
+        except Exception:   # an override outside the range: the node's check names it
+            del desc.floating_point_range[:], desc.integer_range[:]
+            node.declare_parameter(name, default, desc)
     else:
         set_descriptor(node, name, desc)
     v = param_value(node, name, default)
