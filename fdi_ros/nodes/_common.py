@@ -842,7 +842,10 @@ class NodeMonitor:
             sub = st["sub"]
             if sub is None:
                 continue
-            name = sub.topic_name
+            try:
+                name = sub.topic_name
+            except Exception:     # destroyed (replaced): not watched any more
+                continue
             try:
                 matched = sub.get_publisher_count()
                 total = self.node.count_publishers(name)
@@ -883,6 +886,8 @@ class NodeMonitor:
             pairs = []
             for topic, st in self.topics.items():
                 rel = "?"
+                if "silent" not in st:
+                    continue              # not watched (destroyed)
                 if st["sub"] is not None:
                     try:
                         rel = st["sub"].qos_profile.reliability.name.lower()

@@ -306,10 +306,9 @@ def _node_class():
             by a raw one that skips the copies of those (``LocalCopies``) and handles every
             other publisher's estimates as before."""
             self.copies = LocalCopies(self.p["qos_depth"])
-            topic = self.sub.topic_name
             self.destroy_subscription(self.sub)
             self._handle = self._from_dds
-            self.sub = input_subscription(self, DiagnosticArray, topic,
+            self.sub = input_subscription(self, DiagnosticArray, self.p["estimate_topic"],
                                           self._on_msg if self.p["take_all"] else self._handle,
                                           self.qos, raw=True)
             return self
