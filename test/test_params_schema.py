@@ -39,9 +39,9 @@ def _est(**kw):
 
 
 @pytest.mark.parametrize("key, value, needle", [
-    ("plant.alpha", 0.0, "plant.alpha: must be a number > 0, got 0.0"),
-    ("plant.alpha", -1.0, "plant.alpha: must be a number > 0, got -1.0"),
-    ("plant.Jm", float("nan"), "plant.Jm: must be a number > 0"),
+    ("plant.alpha", 0.0, "plant.alpha: must be > 0, got 0.0"),
+    ("plant.alpha", -1.0, "plant.alpha: must be > 0, got -1.0"),
+    ("plant.Jm", float("nan"), "plant.Jm: must be > 0"),
     ("plant.antiwindup", 2.0, "plant.antiwindup: must be a number >= 0 and <= 1"),
     ("substeps", 0, "substeps: must be an integer >= 1, got 0"),
     ("substeps", True, "substeps: must be an integer >= 1, got True"),
