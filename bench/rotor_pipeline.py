@@ -76,10 +76,19 @@ def main(argv=None) -> int:
     if a.profile:
         Path(a.profile).mkdir(parents=True, exist_ok=True)
         prof = {n: str(Path(a.profile).resolve() / f"{n}.prof") for n in ("estimator", "detector")}
-    est = NodeProcess("estimator", est_args, log_dir=tmp, name="est",
-                      python_args=("-m", "cProfile", "-o", prof["estimator"]) if prof else ())
-    det = NodeProcess("detector", det_args, log_dir=tmp, name="det",
-                      python_args=("-m", "cProfile", "-o", prof["detector"]) if prof else ())
+    class Profiled(NodeProcess):
+        """A node under cProfile (``--profile``): ``python -m cProfile -o F -m fdi_ros.cli …``."""
+
+        def __init__(self, *args, out=None, **kw):
+            self.out = out
+            super().__init__(*args, **kw)
+
+        def command(self, node):
+            cmd = super().command(node)
+            return cmd[:1] + ["-m", "cProfile", "-o", self.out] + cmd[1:] if self.out else cmd
+
+    est = Profiled("estimator", est_args, log_dir=tmp, name="est", out=prof["estimator"] if prof else None)
+    det = Profiled("detector", det_args, log_dir=tmp, name="det", out=prof["detector"] if prof else None)
     try:
         def ready():
             for p in (est, det):
@@ -94,7 +103,7 @@ def main(argv=None) -> int:
             for run in range(a.runs):
                 st0 = lis.statuses("estimator: filter")
                 v0 = status_values(st0[-1][2]) if st0 else {}
-                mark = len(lis.diagnostics)
+                mark = len(lis.decisions)
                 mark_e = len(lis.estimates.get("fdi/estimate", []))
                 cpu0 = {n: _proc_cpu(p.proc.pid) for n, p in (("est", est), ("det", det))}
                 ch0 = _children_cpu()
@@ -114,12 +123,12 @@ def main(argv=None) -> int:
                 # wait until the detector has gone quiet (all queued estimates handled)
                 last, t_quiet = -1, time.monotonic()
                 while time.monotonic() - t_quiet < 3.0:
-                    n = sum(1 for _, _, s in lis.statuses("detector: ", since=mark) if s.level != b"\x03")
+                    n = sum(1 for _, _, s in lis.statuses("detector: ", since=mark, source="decisions") if s.level != b"\x03")
                     if n != last:
                         last, t_quiet = n, time.monotonic()
                     time.sleep(0.2)
                 stamps, first_err = {}, {}
-                for t_arr, st, s in lis.statuses("detector: ", since=mark):
+                for t_arr, st, s in lis.statuses("detector: ", since=mark, source="decisions"):
                     if s.level != b"\x03":
                         stamps.setdefault(st, t_arr)
                     if s.level == b"\x02":

@@ -9,7 +9,10 @@ Topics, one message per sample k, stamped (header and bag time) with the sample 
 - ``/actuator/ground_truth`` (synthetic data only) — ``sensor_msgs/msg/JointState`` with
   ``name: [f_a, f_s, Q_l, n_f, i2, n_m, n_l, s0, s_l]`` and the true values in ``position``.
 - ``/actuator/scenario`` (optional, once, first stamp) — ``std_msgs/msg/String``: JSON of the
-  simulator scenario (fault onsets and windows), for exact delay scoring.
+  simulator scenario (fault onsets and windows), for exact delay scoring. For a
+  continuous-operation run (``fdi make-bags --shift``) it is a
+  :class:`~fdi_ros.sim.shift.ShiftScenario` (``"kind": "shift"``) whose ``episodes`` list
+  every fault and load episode (kind, onset, end, size); :func:`fault_episodes` returns them.
 
 Written with rosbags, so the bags have the ``ros2`` profile and ``ros2msg`` schemas that
 Foxglove and PlotJuggler open directly. Reading uses rosbags' AnyReader (MCAP or sqlite3).
@@ -110,6 +113,9 @@ class ActuatorData:
         From the scenario metadata if present, otherwise from the ground-truth topic
         (first to last sample where the true fault is non-zero)."""
         out = {"actuator_current": None, "position_sensor": None}
+        if self.scenario and self.scenario.get("kind") == "shift":
+            out.update(_shift_scenario(self).fault_windows())   # first episode of each fault
+            return out
         if self.scenario:
             from ..sim.scenario import Scenario
             w = Scenario.from_dict(self.scenario).fault_windows()
@@ -123,6 +129,68 @@ class ActuatorData:
             if nz.size:
                 out[fault] = (float(self.t[nz[0]]), float(self.t[nz[-1]]))
         return out
+
+
+def _shift_scenario(data):
+    from ..sim.shift import ShiftScenario
+    try:
+        return ShiftScenario.from_dict(data.scenario)
+    except (TypeError, ValueError, KeyError) as e:
+        raise BagError(f"bag {data.path}: {SCENARIO} holds a malformed shift scenario: {e}") from None
+
+
+def _runs(t, v):
+    """(onset, end, size) of each maximal run of non-zero values; end = the first zero
+    sample's time (or one sample past the last)."""
+    nz = np.abs(np.nan_to_num(v)) > 0
+    out = []
+    k, K = 0, len(v)
+    dt = float(np.median(np.diff(t))) if K > 1 else 0.0
+    while k < K:
+        if nz[k]:
+            j = k
+            while j + 1 < K and nz[j + 1]:
+                j += 1
+            seg = v[k:j + 1]
+            size = float(seg[np.argmax(np.abs(seg))])
+            end = float(t[j + 1]) if j + 1 < K else float(t[j]) + dt
+            out.append((float(t[k]), end, size))
+            k = j + 1
+        else:
+            k += 1
+    return out
+
+
+def fault_episodes(data) -> dict:
+    """Ground-truth episodes of a bag (:class:`ActuatorData`) or a simulation: kind
+    (``actuator_current``, ``position_sensor``, ``load``) -> list of dicts with ``onset``,
+    ``end`` (seconds from the first sample; the fault is present on [onset, end)), ``size``
+    and ``tags``. From the shift scenario if the bag has one, from a 3 s data set's scenario
+    (one episode per fault, its window; the load step), else from the ground-truth topic
+    (each maximal run of non-zero f_a, f_s, Q_l). Kinds without ground truth are absent."""
+    scen = getattr(data, "scenario", None)
+    if hasattr(scen, "fault_episodes"):          # a SimResult of a shift scenario
+        return scen.fault_episodes()
+    if isinstance(scen, dict) and scen.get("kind") == "shift":
+        return _shift_scenario(data).fault_episodes()
+    if scen is not None:
+        from ..sim.scenario import Scenario
+        s = scen if isinstance(scen, Scenario) else Scenario.from_dict(scen)
+        out = {}
+        for f, w in s.fault_windows().items():
+            size = s.F_a if f == "actuator_current" else s.F_s
+            out[f] = [] if w is None else [{"onset": float(w[0]), "end": float(w[1]), "size": float(size),
+                                            "tags": []}]
+        out["load"] = [] if s.Q_l == 0 else [{"onset": float(s.load_on), "end": float(min(s.load_off, s.duration)),
+                                              "size": float(s.Q_l), "tags": []}]
+        return out
+    truth = getattr(data, "truth", None) or {}
+    out = {}
+    for kind, key in (("actuator_current", "f_a"), ("position_sensor", "f_s"), ("load", "Q_l")):
+        if key in truth:
+            out[kind] = [{"onset": a, "end": b, "size": c, "tags": []}
+                         for a, b, c in _runs(np.asarray(data.t, float), np.asarray(truth[key], float))]
+    return out
 
 
 def _ns(msg, t_bag: int) -> int:
@@ -154,7 +222,7 @@ def read_actuator_bag(path) -> ActuatorData:
         for need in (JOINT_STATES, SPEED_COMMAND):
             if need not in topics:
                 raise BagError(f"bag {path} has no {need} topic (topics: {sorted(topics)})")
-        meas, cmds, truth, scenario = [], [], [], None
+        meas, stream, truth, scenario = [], [], [], None
         try:
             for conn, t_bag, raw in reader.messages(connections=list(topics.values())):
                 msg = reader.deserialize(raw, conn.msgtype)
@@ -171,8 +239,9 @@ def read_actuator_bag(path) -> ActuatorData:
                 stamp = _ns(msg, t_bag)
                 if conn.topic == JOINT_STATES:
                     meas.append((stamp, _measurement(msg)))
+                    stream.append(("m", stamp, meas[-1][1]))
                 elif conn.topic == SPEED_COMMAND:
-                    cmds.append((stamp, _command(msg)))
+                    stream.append(("c", stamp, _command(msg)))
                 else:
                     truth.append((stamp, dict(zip(msg.name, np.asarray(msg.position, float)))))
         except BagError:
@@ -183,15 +252,7 @@ def read_actuator_bag(path) -> ActuatorData:
         reader.close()
     if not meas:
         raise BagError(f"bag {path}: {JOINT_STATES} has no messages")
-    meas.sort(key=lambda m: m[0])
-    cmds.sort(key=lambda m: m[0])
-    t_ns = np.array([m[0] for m in meas], np.int64)
-    Y = np.array([m[1] for m in meas], float)
-    cmd_t = np.array([c[0] for c in cmds], np.int64)
-    cmd_v = np.array([c[1] for c in cmds], float)
-    # pair each measurement with the command of the same or latest earlier stamp
-    idx = np.searchsorted(cmd_t, t_ns, side="right") - 1
-    n_ref = np.where(idx >= 0, cmd_v[np.clip(idx, 0, None)] if cmds else np.nan, np.nan)
+    t_ns, Y, n_ref = pair_bag_stream(path, stream, meas)
     t0 = int(t_ns[0])
     t = (t_ns - t0) / 1e9
     tr = {}
@@ -202,6 +263,36 @@ def read_actuator_bag(path) -> ActuatorData:
     flagged = ~np.all(np.isfinite(Y), axis=1)
     return ActuatorData(path=str(path), t=t, t0_ns=t0, n_m=Y[:, 0], s_m=Y[:, 1], n_ref=n_ref,
                         truth=tr, scenario=scenario, flagged=flagged)
+
+
+def pair_bag_stream(path, stream, meas, max_gap: float = 1.0):
+    """Pair a bag's measurements with its commands in the recorded order, through the
+    estimator node's :class:`~fdi_ros.pairing.StreamPairer` (online equals offline by
+    construction): each measurement gets the command of the same or latest earlier stamp of
+    its timeline (a malformed one holds the last valid one, none at all: NaN). Repeated,
+    out-of-order and off-timeline measurements are left out, as the node drops them; a bag
+    with more than one timeline (looped or concatenated) is refused. → (t_ns, Y, n_ref)."""
+    from ..pairing import PairingConfig, StreamPairer, pair_offline
+
+    ts = np.array(sorted(m[0] for m in meas), np.int64)
+    d = np.diff(ts)
+    d = d[d > 0]
+    T = float(np.median(d)) / 1e9 if d.size else 0.01
+    cfg = PairingConfig(sample_time=T, max_gap=max_gap)
+    items = [(kind, t, (v, bool(np.all(np.isfinite(v)))) if kind == "m" else v)
+             for kind, t, v in stream]
+    p = pair_offline(items, StreamPairer(cfg, valid=math.isfinite))
+    if len(p.starts) > 1:
+        jumps = ", ".join(f"{p.t_ns[p.starts[i - 1][0]] / 1e9:.3f} s -> {e / 1e9:.3f} s"
+                          for i, (_, e, _) in enumerate(p.starts[1:], 1))
+        raise BagError(f"bag {path}: {JOINT_STATES} has {len(p.starts)} timelines (stamps jump: "
+                       f"{jumps}; a looped or concatenated recording): evaluate each part alone")
+    if not p.t_ns:
+        raise BagError(f"bag {path}: no usable {JOINT_STATES} message ({p.counts})")
+    t_ns = np.array(p.t_ns, np.int64)
+    Y = np.array(p.values, float).reshape(len(t_ns), 2)
+    n_ref = np.array([math.nan if u is None else u for u in p.u], float)
+    return t_ns, Y, n_ref
 
 
 def _measurement(msg):

@@ -26,6 +26,18 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   b, a current fault moves it above b by F_a. The decision is in amperes because σ(f_a)
   (≈ 1 A, the velocity integrator's uncertainty) is as large as the faults; the
   fault-free spread of f̂_a − b is smaller (C ≈ 0.9 A calibrated, README).
+- ``level`` (the seed's test in the parameter's own units): alarm while ``|θ̂_i − b_i| > C_i``
+  (one-sided with ``direction``), b_i = 0, or with ``tau`` > 0 a baseline following θ̂_i
+  with that time constant, frozen while in alarm. For f_s in continuous operation: σ(f_s)
+  grows from 3 mrad to 10 mrad over 100 s (ACTUATOR.md), so a C·σ bound rises to the small
+  fault's size, and f̂_s itself wanders by up to ≈ 10 mrad without a fault (measured on
+  shift runs), slowly; a sensor offset is a change within 0.2 s, and its removal returns
+  θ̂ to the baseline, so the alarm clears and the sensor returns to OK.
+- ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
+  per unit of θ, 0 = off): for a plant where a load step and a current step are the same
+  signal (the rigid set 1): an alarm is reported as "actuator current or load: ambiguous"
+  at WARN, with both candidates (f_a in A, Q_l = −factor·f_a in N·m) in the status values.
+  The alarm itself (``active``) is unchanged.
 - ``direction`` (all rules): +1 or −1 makes the test one-sided, ``direction·θ̂/σ > C``.
   The actuator current uses +1: the usual load torque (Q_l > 0) is equivalent to a
   *negative* current bias, so the sign separates a positive current fault from the load's
@@ -55,6 +67,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..params import FAULT_RULE, ParamError
+from ..params import by_name as schema_by_name
+from ..params import check
+from ..params import names as schema_names
+
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 FAULTS = {
@@ -63,7 +80,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline")
+RULES = ("threshold", "cusum", "rebase", "load_baseline", "level")
 
 
 class DetectorConfigError(ValueError):
@@ -93,15 +110,13 @@ class FaultRule:
     step_hold: int = 0         # command gate: samples an alarm start stays blocked after a jump
     load_margin: float = 1.0   # load_baseline: drop below the baseline that means a load [param units]
     load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
+    ambiguous_load: float = 0.0  # N·m per unit of θ: alarms reported as "current or load: ambiguous"
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
         default = FAULTS.get(fault, (None, fault.replace("_", " "), ""))
         d = dict(d)
-        known = {"param", "label", "unit", "rule", "C", "k", "h", "on_count", "off_count",
-                 "warn_fraction", "nis_gate", "hold", "tau", "warmup", "direction",
-                 "step_gate_param", "step_gate", "step_hold", "load_margin", "load_clear"}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - schema_names(FAULT_RULE))
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown}")
         param = d.get("param", default[0])
@@ -110,23 +125,27 @@ class FaultRule:
         rule = d.get("rule", "threshold")
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
-        if rule in ("threshold", "rebase", "load_baseline") and "C" not in d:
+        schema = schema_by_name(FAULT_RULE)
+        if rule in ("threshold", "rebase", "load_baseline", "level") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
-        def num(name, lo, default_v, integer=False):
-            return setting_number(fault, d, name, lo, default_v, integer)
+        def num(name, _lo=None, default_v=None, _integer=False):
+            """The setting checked by its schema entry (fdi_ros.params.FAULT_RULE)."""
+            p = schema[name]
+            try:
+                return check(p, d.get(name, p.default if default_v is None else default_v),
+                             f"{fault}.{name}")
+            except ParamError as e:
+                raise DetectorConfigError(str(e)) from None
 
         if rule == "load_baseline" and d.get("direction", 0) not in (-1, 1):
             raise DetectorConfigError(f"{fault}.direction: the load_baseline rule needs the fault's "
                                       f"sign, +1 or -1 (a load is the opposite sign), got "
                                       f"{d.get('direction', 0)!r}")
-        if num("load_clear", 0.0, 0.5) > 1.0:
-            raise DetectorConfigError(f"{fault}.load_clear: a fraction of load_margin in [0, 1] (the "
-                                      f"load is over once the estimate is back within it), got "
-                                      f"{d['load_clear']!r}")
+        num("load_clear")
         gate_param = d.get("step_gate_param", "")
         if not isinstance(gate_param, str):
-            raise DetectorConfigError(f"{fault}.step_gate_param: expected the name of an estimate "
+            raise DetectorConfigError(f"{fault}.step_gate_param: must be the name of an estimate "
                                       f"(e.g. n_f, the filtered speed command), got {gate_param!r}")
         if num("step_gate", 0.0, 0.0) > 0 and not gate_param:
             raise DetectorConfigError(f"{fault}.step_gate: set step_gate_param, the estimate whose "
@@ -138,10 +157,11 @@ class FaultRule:
                    on_count=num("on_count", 1, 1, True), off_count=num("off_count", 1, 1, True),
                    warn_fraction=num("warn_fraction", 0.0, 0.8), nis_gate=num("nis_gate", 0.0, 0.0),
                    hold=num("hold", 1, 3, True), tau=num("tau", 0.0, 0.0),
-                   warmup=num("warmup", 0.0, 0.1), direction=_direction(fault, d.get("direction", 0)),
+                   warmup=num("warmup", 0.0, 0.1), direction=num("direction"),
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
                    step_hold=num("step_hold", 0, 0, True),
-                   load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5))
+                   load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
+                   ambiguous_load=num("ambiguous_load", 0.0, 0.0))
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -177,6 +197,7 @@ class FaultStatus:
     t: float
     gated: bool = False        # an alarm could not start at this sample (NIS gate)
     bound: float = math.nan    # the alarm bound on the estimate itself, in its unit (plots, dashboards)
+    values: dict = field(default_factory=dict)  # extra status values (ambiguity candidates), name -> value
 
 
 @dataclass
@@ -241,6 +262,15 @@ class Detector:
             elif r.rule == "load_baseline":
                 stat = load_baseline_step(st, r, t, mean)
                 thr = r.C
+            elif r.rule == "level":
+                if r.tau > 0:            # against a slow baseline, frozen while in alarm
+                    if st.t_last is None:
+                        st.base = mean
+                    elif not st.active:
+                        st.base += min(1.0, max(0.0, t - st.t_last) / r.tau) * (mean - st.base)
+                    st.t_last = t
+                dv = mean - st.base
+                stat, thr = (abs(dv) if r.direction == 0 else r.direction * dv), r.C
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
@@ -265,7 +295,16 @@ class Detector:
             ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)
             if ended and r.rule == "cusum":
                 st.g_pos = st.g_neg = 0.0
-            if st.active:
+            values = {}
+            if st.active and r.ambiguous_load > 0:
+                # a load step and a current step are the same signal here: say so
+                level = WARN
+                f = stat if r.rule == "load_baseline" else mean
+                values = {"candidate_f_a": f, "candidate_Q_l": -r.ambiguous_load * f}
+                msg = (f"{r.label} or load: ambiguous since t={st.onset:.3f} s: "
+                       f"{r.param} {f:+.3g} {r.unit} or a load change of "
+                       f"{-r.ambiguous_load * f:+.3g} N·m (the plant shows no difference)")
+            elif st.active:
                 level = ERROR
                 msg = (f"{r.label} fault detected since t={st.onset:.3f} s: "
                        f"{r.param}={mean:+.4g} {r.unit} ({stat:.1f} > {thr:.1f})")
@@ -281,7 +320,7 @@ class Detector:
                 level = OK
                 msg = f"{r.label} OK"
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
-                                   stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma)))
+                                   stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma), values))
         return out
 
 
@@ -295,6 +334,8 @@ def _bound(r: FaultRule, st: _State, sigma: float) -> float:
     if r.rule == "rebase":
         return st.base + sign * r.C * sigma
     if r.rule == "load_baseline":
+        return st.base + sign * r.C
+    if r.rule == "level":
         return st.base + sign * r.C
     return math.nan
 

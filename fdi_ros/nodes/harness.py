@@ -1,11 +1,12 @@
-"""Launch-free harness: node subprocesses and an in-process ``/diagnostics`` listener.
+"""Launch-free launcher: node subprocesses and an in-process ``/diagnostics`` listener.
 
-Used by ``fdi monitor`` and the integration tests instead of ``ros2 launch`` (not available
-from pip). ``NodeProcess`` starts ``python -m fdi_ros.cli <node> --ros-args …`` with a copy of
+The product's ``fdi monitor`` starts its nodes with it, instead of ``ros2 launch`` (not
+available from pip); the integration tests and ``bench/`` reuse it. ``NodeProcess`` starts ``python -m fdi_ros.cli <node> --ros-args …`` with a copy of
 ``os.environ`` (the ROS wheels re-exec Python to set ``LD_LIBRARY_PATH``) and stops it with
 SIGINT. ``Listener`` runs its own rclpy context and executor thread, records every
-``DiagnosticArray`` on ``/diagnostics`` (and optionally the estimate topic) with its arrival
-time, and offers ``wait_for(predicate, timeout)`` on a condition variable, so callers wait
+``DiagnosticArray`` on ``/diagnostics`` (``diagnostics``), on the detectors' per-decision
+``fdi/status`` topics (``decisions``; ``statuses(..., source="decisions")``) and optionally on
+the estimate topics, with its arrival time, and offers ``wait_for(predicate, timeout)`` on a condition variable, so callers wait
 on conditions, never on fixed sleeps. ``write_params_file`` writes a ``/**/<node>`` parameter
 file (applies in every namespace).
 """
@@ -39,7 +40,7 @@ def write_params_file(path, sections: dict) -> Path:
 class NodeProcess:
     """One node as a subprocess (``fdi <node> --ros-args …``), output to a log file."""
 
-    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None, python_args=()):
+    def __init__(self, node: str, ros_args=(), env=None, log_dir=None, name=None):
         self.node = node
         self.name = name or node
         env = dict(os.environ if env is None else env)
@@ -47,13 +48,16 @@ class NodeProcess:
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
         self.log_path = Path(log_dir or ".") / f"{self.name}.{os.getpid()}.{id(self)}.log"
         self._log = open(self.log_path, "w+")
-        # python_args: interpreter options before ``-m fdi_ros.cli``, e.g. ``-m cProfile -o F``
-        cmd = [sys.executable, *python_args, "-m", "fdi_ros.cli", node]
+        cmd = self.command(node)
         ros_args = list(ros_args)
         if ros_args:
             cmd += ["--ros-args"] + ros_args
         self.cmd = cmd
         self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+
+    def command(self, node: str) -> list:
+        """The command line before ``--ros-args`` (a subclass may wrap the interpreter)."""
+        return [sys.executable, "-m", "fdi_ros.cli", node]
 
     def poll(self):
         return self.proc.poll()
@@ -89,7 +93,8 @@ class Listener:
     """In-process subscriber recording ``/diagnostics`` (and optionally estimates)."""
 
     def __init__(self, domain_id: int | None = None, diagnostics_topic: str = "/diagnostics",
-                 estimate_topics=(), depth: int = 10000, name: str = "fdi_listener"):
+                 estimate_topics=(), depth: int = 10000, name: str = "fdi_listener",
+                 status_topics=("fdi/status",)):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.context import Context
@@ -108,6 +113,9 @@ class Listener:
         self.estimates = {}        # topic -> [(arrival, DiagnosticArray)]
         self.diag_sub = self.node.create_subscription(
             DiagnosticArray, diagnostics_topic, lambda m: self._add(self.diagnostics, m), qos)
+        self.decisions = []        # (arrival, DiagnosticArray) of every status topic
+        self.status_subs = {t: self.node.create_subscription(
+            DiagnosticArray, t, lambda m: self._add(self.decisions, m), qos) for t in status_topics}
         self.est_subs = {}
         for t in estimate_topics:
             self.estimates[t] = []
@@ -147,12 +155,13 @@ class Listener:
                     raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
                 self.cond.wait(min(left, 0.1))
 
-    def statuses(self, prefix: str | None = None, since: int = 0):
-        """[(arrival, stamp_ns, DiagnosticStatus)] of /diagnostics, optionally by name prefix."""
+    def statuses(self, prefix: str | None = None, since: int = 0, source: str = "diagnostics"):
+        """[(arrival, stamp_ns, DiagnosticStatus)] of /diagnostics (``source="decisions"``:
+        of the status topics, every decision), optionally by name prefix."""
         from ._common import stamp_ns
 
         with self.cond:
-            items = list(self.diagnostics[since:])
+            items = list(getattr(self, source)[since:])
         out = []
         for arr_t, m in items:
             st = stamp_ns(m.header.stamp)

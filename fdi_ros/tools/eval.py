@@ -11,7 +11,6 @@ the others are still evaluated (exit code 1 then).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -21,9 +20,11 @@ import numpy as np
 from ..bagio.actuator_bag import BagError, read_actuator_bag
 from ..detection.detector import DetectorConfigError
 from ..estimation.config import ConfigError
+from ..evaluation import episodes as ep
 from ..evaluation.runner import FAULT_KEYS, format_score, run, score
 from ..paramfile import ParamFileError, bag_path
-from .common import fail, load_estimator, load_rules
+from .common import (ArgParser, check_output_file, check_rules, data_set, fail, load_estimator,
+                     load_rules, make_output_dir, nonneg_float, nonneg_int, warn, write_text)
 
 PROG = "fdi eval"
 
@@ -81,9 +82,12 @@ def monte_carlo(a, est, det) -> int:
     import time
     t0 = time.perf_counter()
     jobs_n = a.jobs or os.cpu_count()
-    with get_context("spawn").Pool(jobs_n) as pool:
+    from ..slowstart import compile_notice
+
+    with get_context("spawn").Pool(jobs_n) as pool, compile_notice(PROG) as started:
         with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
             for r in pool.imap(_mc_worker, jobs):
+                started()
                 results.extend(r)
                 bar.update(len(r))
     wall = time.perf_counter() - t0
@@ -119,24 +123,101 @@ def monte_carlo(a, est, det) -> int:
         "present", "first_detection", "delay", "alarms", "false_alarm_samples",
         "wrong_isolation_samples")} for f in FAULT_KEYS}} for r in results]
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(summary, fh, indent=2)
+        err = write_text(a.json, json.dumps(summary, indent=2))
+        if err:
+            return fail(PROG, err)
     return 0
 
 
+def _moves(data) -> list:
+    """Reference move times of a bag's scenario (labels false alarms), [] if unknown."""
+    sc = getattr(data, "scenario", None)
+    if isinstance(sc, dict):
+        return [float(r[0]) for r in sc.get("reference", [])[1:]]
+    if hasattr(sc, "reference"):
+        return [float(r[0]) for r in sc.reference[1:]]
+    return []
+
+
+def evaluate_bag(b, cfg, rules, grace=0.05, clear_grace=0.2, settle=0.1, plots=None, mcap=None):
+    """Read, run and score one bag: (text, JSON record, return code). Errors reading the bag
+    give the message and return code 1 (the other bags are still evaluated). ``mcap``: also
+    write the run there (:mod:`fdi_ros.tools.mcap_export`)."""
+    from ..bagio.actuator_bag import fault_episodes
+    try:
+        path = bag_path(b)
+        data = read_actuator_bag(path)
+        eps = fault_episodes(data)
+        windows = data.fault_windows()
+    except (BagError, FileNotFoundError) as e:
+        return f"{PROG}: {b}: {e}", {"error": str(e)}, 1
+    from ..slowstart import compile_notice
+
+    with compile_notice(PROG):   # a cold numba cache: say so within 2 s
+        rr = run(data, cfg, rules)
+    wrote = ""
+    if mcap:
+        from .mcap_export import write_run_mcap
+        try:
+            n = write_run_mcap(mcap, rr, data, rules)
+        except OSError as e:
+            return f"{PROG}: error: cannot write {mcap}: {e.strerror or e}", {"error": str(e)}, 2
+        wrote = f"\n  wrote {mcap} ({n} messages: /fdi/estimate, /diagnostics)"
+    if not (data.truth or data.scenario):
+        # no ground truth: every alarm would count as a false alarm; report alarms only
+        text, rec = _alarms_only(str(b), rr)
+        return text + wrote, rec, 0
+    if any(len(eps.get(f, [])) > 1 for f in FAULT_KEYS):
+        sc = ep.legacy_score(rr.t, rr.active, eps, grace)
+    else:
+        sc = score(rr, windows, grace)
+    es = ep.score_run(rr.t, rr.active, eps, moves=_moves(data), detect_grace=grace,
+                      clear_grace=clear_grace, settle=settle)
+    lines = [format_score(str(b), sc), ep.format_summary(ep.summarize([es]), indent="  episodes: ")]
+    if wrote:
+        lines.append(wrote.lstrip("\n"))
+    if rr.rejected.any():
+        lines.append(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
+    rec = _json_run(rr, sc, windows)
+    rec["episodes"] = es
+    if plots:
+        from ..evaluation.plots import plot_run
+        os.makedirs(plots, exist_ok=True)
+        for f in plot_run(rr, data, windows, cfg, plots, os.path.basename(str(path).rstrip("/"))):
+            lines.append(f"  plot {f}")
+    return "\n".join(lines), rec, 0
+
+
+def _bag_worker(args):
+    b, est, det, backend, grace, clear_grace, settle, plots = args
+    cfg = _with_backend(load_estimator(est), backend)
+    return evaluate_bag(b, cfg, load_rules(det), grace, clear_grace, settle, plots)
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = ArgParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("bags", nargs="*", help="bag directories (or shipped names like set3)")
     ap.add_argument("--estimator", default="ekf_nl", help="preset name or YAML (default ekf_nl)")
     ap.add_argument("--detector", help="detector YAML (default detector_<preset>)")
     ap.add_argument("--json", help="write results as JSON")
     ap.add_argument("--plots", help="directory for PNG figures")
-    ap.add_argument("--grace", type=float, default=0.05, help="seconds after a fault's end still counted as its window")
-    ap.add_argument("--monte-carlo", type=int, default=0, metavar="N")
-    ap.add_argument("--set", type=int, default=4, help="data set for --monte-carlo (default 4)")
+    ap.add_argument("--mcap", metavar="OUT.mcap",
+                    help="write the run's estimates and per-sample diagnostics as MCAP (one bag; "
+                         "opens in Foxglove, see fdi_ros/tools/mcap_export.py)")
+    ap.add_argument("--grace", type=nonneg_float, default=0.05,
+                    help="seconds after a fault's end still counted as its window (legacy false-alarm "
+                         "samples; episode detection window; >= 0)")
+    ap.add_argument("--clear-grace", type=nonneg_float, default=0.2,
+                    help="episode scoring: seconds after a fault's end in which its alarm may still be "
+                         "on without counting as a false alarm (default 0.2, the clear-time target)")
+    ap.add_argument("--settle", type=nonneg_float, default=0.1,
+                    help="episode scoring: an alarm has cleared once it stays off this long (default 0.1 s)")
+    ap.add_argument("--monte-carlo", type=nonneg_int, default=0, metavar="N",
+                    help="simulate N noise seeds of --set (0: evaluate the bags given)")
+    ap.add_argument("--set", type=data_set, default=4, help="data set 1-4 for --monte-carlo (default 4)")
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--jobs", type=int, default=0)
+    ap.add_argument("--first-seed", type=nonneg_int, default=0)
+    ap.add_argument("--jobs", type=nonneg_int, default=0, help="processes (default 0: one per core)")
     ap.add_argument("--markdown", action="store_true", help="also print a Markdown results table")
     ap.add_argument("--backend", choices=("numpy", "numba", "auto"),
                     help="EKF backend (default: the preset's; numba = compiled fast path, "
@@ -148,38 +229,73 @@ def main(argv=None) -> int:
         rules = load_rules(det)
     except (ConfigError, ParamFileError, DetectorConfigError, FileNotFoundError) as e:
         return fail(PROG, str(e))
+    err = check_rules(cfg, rules)
+    if err:
+        return fail(PROG, err)
+    # output paths are checked before the (possibly long) run, so its result is not lost
+    err = ((a.json and check_output_file(a.json)) or (a.mcap and check_output_file(a.mcap))
+           or (a.plots and make_output_dir(a.plots)))
+    if err:
+        return fail(PROG, err)
+    if a.mcap and (a.monte_carlo or len(a.bags) != 1):
+        return fail(PROG, f"--mcap writes the run of one bag; give exactly one bag "
+                          f"(got {'--monte-carlo' if a.monte_carlo else len(a.bags)})")
     if a.monte_carlo:
         return monte_carlo(a, a.estimator, det)
     if not a.bags:
         return fail(PROG, "give at least one bag (or --monte-carlo N)")
+    for nm in ("grace", "clear_grace", "settle"):
+        v = getattr(a, nm)
+        if not (np.isfinite(v) and v >= 0):
+            return fail(PROG, f"--{nm.replace('_', '-')} must be a non-negative number of seconds, got {v}")
     results, rc = {}, 0
-    for b in a.bags:
-        try:
-            path = bag_path(b)
-            data = read_actuator_bag(path)
-        except (BagError, FileNotFoundError) as e:
-            print(f"{PROG}: {b}: {e}", file=sys.stderr)
-            results[b] = {"error": str(e)}
-            rc = 1
-            continue
-        rr = run(data, cfg, rules)
-        windows = data.fault_windows()
-        sc = score(rr, windows, a.grace)
-        print(format_score(str(b), sc))
-        if rr.rejected.any():
-            print(f"  ({int(rr.rejected.sum())} samples rejected: NaN, wrong size or time not increasing)")
-        results[b] = _json_run(rr, sc, windows)
-        if a.plots:
-            from ..evaluation.plots import plot_run
-            os.makedirs(a.plots, exist_ok=True)
-            for f in plot_run(rr, data, windows, cfg, a.plots, os.path.basename(str(path).rstrip("/"))):
-                print(f"  plot {f}")
+    n_proc = max(1, min(a.jobs or os.cpu_count() or 1, len(a.bags)))
+    if n_proc > 1:
+        from multiprocessing import get_context
+        jobs = [(b, a.estimator, det, a.backend, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags]
+        with get_context("spawn").Pool(n_proc) as pool:
+            outs = list(pool.imap(_bag_worker, jobs))
+    else:
+        outs = (evaluate_bag(b, cfg, rules, a.grace, a.clear_grace, a.settle, a.plots, a.mcap)
+                for b in a.bags)
+    for b, (text, rec, code) in zip(a.bags, outs):
+        print(text, file=sys.stderr if code else sys.stdout)
+        results[b] = rec
+        rc = max(rc, code)
+        if rec.get("scored") is False:
+            warn(PROG, f"{b}: no ground truth in the bag (/actuator/ground_truth, /actuator/scenario): "
+                       f"alarms only, detection and false alarms cannot be scored")
+    scored = [r["episodes"] for r in results.values() if "episodes" in r]
+    total = ep.summarize(scored)
+    if len(scored) > 1:
+        print(f"total over {len(scored)} bags (episode scoring, clear grace {a.clear_grace} s):")
+        print(ep.format_summary(total))
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"estimator": cfg.preset, "detector": str(det), "bags": results}, fh, indent=2)
+        err = write_text(a.json, json.dumps(
+            {"estimator": cfg.preset, "detector": str(det), "bags": results,
+             "episode_summary": total,
+             "episode_scoring": {"detect_grace": a.grace, "clear_grace": a.clear_grace,
+                                 "settle": a.settle}}, indent=2))
+        if err:
+            return fail(PROG, err)
     if a.markdown:
         print(markdown_table(cfg.preset, results))
     return rc
+
+
+def _alarms_only(name: str, rr):
+    """A bag without ground truth (no ``/actuator/ground_truth`` or ``/actuator/scenario``):
+    (text, JSON record) with its alarm intervals and no detection or false-alarm figures."""
+    from ..evaluation.runner import intervals
+
+    rec = {"scored": False, "samples": int(len(rr.t)), "rejected_samples": int(rr.rejected.sum()),
+           "faults": {}}
+    lines = [f"{name}: (no ground truth: alarms only, not scored)"]
+    for f, act in rr.active.items():
+        al = intervals(rr.t, act)
+        rec["faults"][f] = {"alarms": al}
+        lines.append(f"  {f:<17} alarms {', '.join(f'{x:.2f}–{y:.2f}' for x, y in al) or 'none'}")
+    return "\n".join(lines), rec
 
 
 def markdown_table(preset: str, results: dict) -> str:
@@ -189,6 +305,9 @@ def markdown_table(preset: str, results: dict) -> str:
     for b, r in results.items():
         if "error" in r:
             rows.append(f"| {b} | error: {r['error']} | | | | | |")
+            continue
+        if not r.get("scored", True):
+            rows.append(f"| {b} | no ground truth: not scored | | | | | |")
             continue
         cells = [str(b)]
         for f in FAULT_KEYS:
