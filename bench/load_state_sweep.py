@@ -14,13 +14,19 @@ configuration whose removals push f̂_a up needs a large C and so loses detectio
 
     .venv/bin/python bench/load_state_sweep.py --runs 4 --grid q2                # Q2 grid, no decay
     .venv/bin/python bench/load_state_sweep.py --runs 4 --q2fa 0.16 --q2ql 100 --dfa 0,0.005 --dql 0
+    .venv/bin/python bench/load_state_sweep.py --runs 4 --reference --dfa 0.005 --dql 0.005 --tau 0,1
+
+``--reference`` adds ekf_nl_shift (no Q_l state) under the same rule; ``--tau`` scores the
+``level`` rule against a slow baseline; ``--q1nl``, ``--q1nm`` and ``--vsmooth`` vary Q1 on
+n_l and n_m and the filter's friction width. The last column, the *step share*, is the settled
+step of f̂_a after an event over the true step (a load as −Q_l/15 A): a filter that separated
+the two would show ≈ 1 for current faults and ≈ 0 for loads (docs/CONTINUOUS_DESIGN.md).
 """
 from __future__ import annotations
 
 import argparse
 import itertools
 import json
-import os
 import sys
 import time
 
