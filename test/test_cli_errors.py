@@ -244,6 +244,8 @@ NODE_CASES = [
      "parameter 'command_topic': invalid topic name '1x'"),
     ("bad_detector_topic", ["detector", "--ros-args", "-p", "estimate_topic:=a//b"],
      "parameter 'estimate_topic': invalid topic name 'a//b'"),
+    ("unknown_preset_with_partial_values", ["estimator", "--ros-args", "-p", "preset:=nope",
+                                            "-p", "model:=soft"], "preset 'nope': no config named 'nope'"),
 ]
 
 

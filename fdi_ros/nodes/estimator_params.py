@@ -93,9 +93,9 @@ def build_config(params: dict):
         raise StartupError(f"preset: expected a preset name such as 'ekf_nl', got {preset!r}")
     try:
         config_path(preset)
-        have_file = True
-    except FileNotFoundError:
-        have_file = False
+        have_file, missing = True, ""
+    except FileNotFoundError as e:
+        have_file, missing = False, str(e)
     if have_file:
         merged = load_preset(PROG, preset, "estimator")
     elif set(params) <= {"preset"}:
@@ -108,7 +108,11 @@ def build_config(params: dict):
     try:
         return EKFConfig.from_dict(merged)
     except ConfigError as e:
+        if not have_file:   # the values were meant to come from a preset that does not exist
+            raise StartupError(f"preset {preset!r}: {missing}; the parameters given do not "
+                               f"make a whole estimator without it ({e})") from None
         raise StartupError(f"invalid estimator parameter: {e}") from None
+
 
 
 def pairing_config(p: dict, config):
