@@ -6,7 +6,8 @@ leading ``/`` stripped) so ``-r __ns:=/left_arm`` moves everything into a namesp
 Optional ``/clock`` (``rosgraph_msgs/Clock``) from bag time drives ``use_sim_time`` nodes.
 Parameters: ``bag``, ``rate``, ``start_offset``, ``loop``, ``topics``, ``publish_clock``,
 ``qos_depth``, ``wait_for_subscribers``/``wait_topics``/``wait_timeout`` (hold the first
-message until the consumers are matched), ``progress_period``, ``max_unacked``/``ack_timeout``
+message until the consumers are matched; with ``wait_for_pipeline`` also until an estimator
+of the namespace reports a consumer of its estimates, so nothing is lost downstream), ``progress_period``, ``max_unacked``/``ack_timeout``
 (flow control, below). Exits 0 at the end of the bag (unless looping); a missing/corrupt bag
 or an unpublishable type is a one-line error and exit code 2.
 
@@ -173,6 +174,7 @@ class Replay:
         depth = declare(node, "qos_depth", 1000)
         self.wait_n = declare(node, "wait_for_subscribers", 0)
         wait_topics = declare(node, "wait_topics", ["actuator/joint_states", "actuator/speed_command"])
+        self.wait_pipeline = declare(node, "wait_for_pipeline", False)
         self.wait_timeout = declare(node, "wait_timeout", 30.0)
         self.progress_period = declare(node, "progress_period", 1.0)
         self.max_unacked = declare(node, "max_unacked", 0)
@@ -291,6 +293,63 @@ class Replay:
             time.sleep(min(target - now, 0.05))
 
     def _wait_for_subscribers(self) -> bool:
+        if not self._wait_for_own_subscribers():
+            return False
+        return self._wait_for_pipeline() if self.wait_pipeline else True
+
+    def _wait_for_pipeline(self) -> bool:
+        """``wait_for_pipeline``: hold the first message until an estimator of this namespace
+        reports, in its ``/diagnostics`` status, a consumer of its estimates: a matched
+        subscriber on its estimate topic (``estimate_subscribers`` >= 1) or the composed
+        pair's in-process handoff. Raw CDR taken from a subscription without an executor, as
+        the pacing does; the estimator reports once per ``diagnostics_period``."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile
+        from rclpy.serialization import deserialize_message
+
+        ns = self.node.get_namespace().strip("/")
+        prefix = f"{ns}/" if ns else ""
+        sub = self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None,
+                                            QoSProfile(depth=100), raw=True)
+        log = self.node.get_logger()
+        log.info("waiting until an estimator reports a consumer of its estimates")
+        deadline = time.monotonic() + self.wait_timeout
+        seen = {}
+        try:
+            while self._ok():
+                while True:
+                    try:
+                        with sub.handle:
+                            info = sub.handle.take_message(sub.msg_type, True)
+                    except Exception:
+                        info = None
+                    if info is None:
+                        break
+                    for st in deserialize_message(info[0], DiagnosticArray).status:
+                        vals = {kv.key: kv.value for kv in st.values}
+                        if "estimate_subscribers" not in vals:
+                            continue
+                        name = st.name.lstrip("/")
+                        if ns and not name.startswith(prefix):
+                            continue
+                        if not ns and "/" in name.split(":")[0]:
+                            continue
+                        n = vals.get("estimate_subscribers", "0")
+                        seen[name] = n
+                        if (n.isdigit() and int(n) >= 1) or vals.get("intra_process", "").startswith("on"):
+                            return True
+                if time.monotonic() > deadline:
+                    print(f"{PROG}: error: timed out after {self.wait_timeout:g} s waiting for an "
+                          f"estimator to report a consumer of its estimates "
+                          f"({'reports seen: ' + str(seen) if seen else 'no estimator status seen on /diagnostics'})",
+                          file=sys.stderr)
+                    return False
+                time.sleep(0.02)
+            return False
+        finally:
+            self.node.destroy_subscription(sub)
+
+    def _wait_for_own_subscribers(self) -> bool:
         if self.wait_n <= 0 or not self.wait_topics:
             return True
         log = self.node.get_logger()
