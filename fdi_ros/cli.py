@@ -24,6 +24,7 @@ COMMANDS = {
     "eval": ("tools", "eval", "evaluate estimator + detector on bags (offline)"),
     "make-bags": ("tools", "make_bags", "simulate the benchmark data sets and write bags"),
     "calibrate": ("tools", "calibrate", "calibrate detector thresholds on fault-free runs"),
+    "identify": ("tools", "identify", "identify your actuator's model and noise from fault-free bags"),
     "rotor": ("tools", "rotor", "rotor-bearing model: modes, study, bags"),
     "warm": ("tools", "warm", "compile the numba kernels once (done by .ci/setup-venv.sh)"),
     "bench": ("tools", "bench", "throughput and pipeline benchmarks"),

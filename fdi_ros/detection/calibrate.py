@@ -119,3 +119,99 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
     for k, v in (provenance or {}).items():
         head.append(f"# {k}: {v}")
     return "\n".join(head) + "\n" + yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False)
+
+
+# ------------------------------------------------------------------ how much data is enough
+def required_samples(p: float, delta: float) -> int:
+    """Independent fault-free samples needed so that a threshold at their maximum has a
+    per-sample false-alarm rate ≤ ``p`` with confidence ``1 − δ``.
+
+    Order-statistic argument: if a new sample's statistic exceeds the maximum of n i.i.d.
+    earlier ones with probability p, then all n stayed below the (1 − p)-quantile with
+    probability (1 − p)ⁿ; demanding (1 − p)ⁿ ≤ δ gives ``n ≥ ln δ / ln(1 − p)``
+    (p = 1e-4, δ = 0.05: 29 956 samples)."""
+    if not (0.0 < p < 1.0):
+        raise ValueError(f"false-alarm rate p must be in (0, 1), got {p!r}")
+    if not (0.0 < delta < 1.0):
+        raise ValueError(f"confidence δ must be in (0, 1), got {delta!r}")
+    return int(math.ceil(math.log(delta) / math.log1p(-p)))
+
+
+def run_statistics(data, ekf_cfg, rules, warmup: float = 0.1, on_count=None) -> dict:
+    """One fault-free run with the alarms disabled: per fault its largest statistic that
+    could alarm (:func:`max_statistics`), the samples after the warm-up and their effective
+    number (the statistic's autocorrelation, :func:`effective_samples`). Module-level and
+    dependent on its arguments only, so it runs the same in a process pool or on Dask."""
+    import numpy as np
+
+    from ..identification.diagnostics import effective_samples
+    disabled = [replace(r, C=math.inf, h=math.inf) for r in rules]
+    rr = run(data, ekf_cfg, disabled)
+    oc = on_count or {r.fault: r.on_count for r in rules}
+    mx = max_statistics(rr, warmup, oc)
+    m = rr.t >= warmup
+    n_eff = {}
+    for f, s in rr.stat.items():
+        v = s[m]
+        v = v[np.isfinite(v)]
+        n_eff[f] = effective_samples(v) if v.size else 0.0
+    name = getattr(getattr(data, "scenario", None), "name", None) or getattr(data, "path", "?")
+    return {"name": str(name), "max": mx, "samples": int(m.sum()), "n_eff": n_eff}
+
+
+def _run_statistics_job(args):
+    return run_statistics(*args)
+
+
+def calibrate_parallel(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
+                       warmup: float = 0.1, scheduler=None, jobs: int = 0, progress=None):
+    """:func:`calibrate` with the runs spread over local cores or a Dask cluster
+    (:func:`fdi_ros.tools.common.parallel_map`): the same thresholds, plus per fault the
+    samples and effective samples seen (``info["samples"]``, ``info["n_eff"]``)."""
+    from ..estimation.ekf import ParameterEKF
+    from ..tools.common import parallel_map
+    names = set(ParameterEKF(ekf_cfg).names)
+    notes, kept = [], []
+    for r in rules:
+        if r.step_gate > 0 and r.step_gate_param not in names:
+            notes.append(f"{r.fault}: the command gate watches {r.step_gate_param!r}, which "
+                         f"{ekf_cfg.preset or 'this estimator'} does not estimate: gate removed")
+            r = replace(r, step_gate=0.0, step_gate_param="", step_hold=0)
+        kept.append(r)
+    rules = kept
+    oc = {r.fault: r.on_count for r in rules}
+    jobs_ = [(d, ekf_cfg, rules, warmup, oc) for d in fault_free_data]
+    per_run = parallel_map(_run_statistics_job, jobs_, scheduler=scheduler, jobs=jobs,
+                           progress=progress)
+    worst = {r.fault: 0.0 for r in rules}
+    where = {r.fault: None for r in rules}
+    n_eff = {r.fault: 0.0 for r in rules}
+    samples = 0
+    for pr in per_run:
+        samples += pr["samples"]
+        for f, v in pr["max"].items():
+            n_eff[f] += pr["n_eff"].get(f, 0.0)
+            if math.isfinite(v) and v > worst[f]:
+                worst[f], where[f] = v, pr["name"]
+    out = []
+    for r in rules:
+        level = worst[r.fault] * (1.0 + margin)
+        out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
+    return out, {"max_statistic": worst, "worst_run": where, "notes": notes,
+                 "samples": samples, "n_eff": n_eff, "per_run": per_run}
+
+
+def sufficiency(info: dict, p: float, delta: float) -> list[tuple[str, bool, str]]:
+    """Per fault: (fault, enough, sentence) comparing the effective samples seen with
+    :func:`required_samples` for the stated per-sample false-alarm rate p at confidence 1 − δ."""
+    need = required_samples(p, delta)
+    out = []
+    for f, ne in info["n_eff"].items():
+        ok = ne >= need
+        claim = (1.0 - delta ** (1.0 / ne)) if ne >= 1 else 1.0
+        out.append((f, ok, f"{f}: {info['samples']} fault-free samples after warm-up, "
+                           f"{ne:.0f} effective (autocorrelation of the statistic); a per-sample "
+                           f"false-alarm rate ≤ {p:g} at {100 * (1 - delta):.0f} % confidence needs "
+                           f"≥ {need} effective samples (n ≥ ln δ / ln(1 − p)); these data support "
+                           f"p ≤ {claim:.2g}"))
+    return out

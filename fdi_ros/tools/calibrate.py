@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..bagio.actuator_bag import BagError, read_actuator_bag
-from ..detection.calibrate import calibrate, detector_yaml, rules_from_template, template_rules
+from ..detection.calibrate import (calibrate_parallel, detector_yaml, rules_from_template,
+                                   sufficiency, template_rules)
 from ..detection.detector import DetectorConfigError
 from ..estimation.config import ConfigError
 from ..paramfile import ParamFileError, bag_path, config_path, load_params
@@ -69,6 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bags", nargs="*", help="calibrate on these fault-free bags instead")
     ap.add_argument("--out", help="output YAML (default detector_<preset>.yaml in the working "
                                   "directory; an existing one is not replaced without --out)")
+    add_scale_args(ap)
     a = ap.parse_args(argv)
     prog = "fdi calibrate"
     try:
@@ -144,8 +146,14 @@ def main(argv=None) -> int:
         src = f"fault-free sets {sets}, {src}, {a.variants} variants per set and family"
     from tqdm import tqdm
     bar = tqdm(total=len(data), desc="calibrating", file=sys.stderr, disable=None)
-    cal, info = calibrate(cfg, rules, data, margin=a.margin, progress=bar.update)
+    try:
+        cal, info = calibrate_parallel(cfg, rules, data, margin=a.margin, scheduler=a.scheduler,
+                                       jobs=a.jobs, progress=bar.update)
+    except RuntimeError as e:
+        bar.close()
+        return fail(prog, str(e))
     bar.close()
+    rc = report_sufficiency(info, a.fa_rate, 1.0 - a.confidence)
     for note in info.get("notes", []):
         print(f"note: {note}")
     text = detector_yaml(cal, **node, provenance={
@@ -160,6 +168,31 @@ def main(argv=None) -> int:
         print(f"{r.fault}: rule {r.rule}, {level} (max fault-free statistic "
               f"{info['max_statistic'][r.fault]:.4g} in {info['worst_run'][r.fault]})")
     print(f"wrote {out}")
+    return rc
+
+
+def add_scale_args(ap) -> None:
+    """Options for where the runs go and how much data the stated false-alarm rate needs."""
+    ap.add_argument("--scheduler", help="dask.distributed scheduler address (tcp://host:8786): "
+                                        "run the calibration runs on that cluster")
+    ap.add_argument("--jobs", type=int, default=0, help="local processes (default: all cores)")
+    ap.add_argument("--fa-rate", type=float, default=1e-4,
+                    help="per-sample false-alarm rate to support (default 1e-4)")
+    ap.add_argument("--confidence", type=float, default=0.95,
+                    help="confidence of that claim (default 0.95)")
+
+
+def report_sufficiency(info: dict, p: float, delta: float) -> int:
+    """Print how much data the stated rate needs against what was seen; warn (exit code 0,
+    the YAML is still written) when there is too little."""
+    try:
+        lines = sufficiency(info, p, delta)
+    except ValueError as e:
+        print(f"fdi calibrate: warning: {e}", file=sys.stderr)
+        return 0
+    for fault, ok, text in lines:
+        print(("" if ok else "WARNING: too little data: ") + text,
+              file=sys.stdout if ok else sys.stderr)
     return 0
 
 

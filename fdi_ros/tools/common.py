@@ -163,3 +163,50 @@ def write_text(path, text: str) -> str | None:
     except OSError as e:
         return f"cannot write {path}: {e.strerror or e}"
     return None
+
+
+def parallel_map(fn, items, scheduler: str | None = None, jobs: int = 0, progress=None,
+                 min_parallel: int = 4) -> list:
+    """``[fn(x) for x in items]`` in order, computed on all local cores (a spawn process
+    pool of ``jobs`` processes, 0 = ``os.cpu_count()``) or, with ``scheduler`` (a
+    dask.distributed address such as ``tcp://host:8786``, or a ``distributed.Client``), on
+    a Dask cluster. ``fn`` must be a module-level function and the items picklable; each
+    item's result depends on the item only, so every way gives the same list. Fewer than
+    ``min_parallel`` items (or ``jobs = 1``) run in this process: starting workers costs
+    more than they save. ``progress(n)`` is called as results arrive."""
+    import os
+    items = list(items)
+    tick = progress or (lambda n: None)
+    if scheduler is not None:
+        try:
+            from distributed import Client, as_completed
+        except ImportError:
+            raise RuntimeError("--scheduler needs dask.distributed (pip install 'dask[distributed]', "
+                               "extra 'dask')") from None
+        own = not isinstance(scheduler, Client)
+        try:
+            client = Client(scheduler, timeout=10) if own else scheduler
+        except (OSError, TimeoutError, ValueError) as e:
+            raise RuntimeError(f"--scheduler {scheduler!r}: cannot connect to the Dask scheduler ({e})") from None
+        try:
+            futs = client.map(fn, items, pure=False)
+            for _ in as_completed(futs):
+                tick(1)
+            return client.gather(futs)
+        finally:
+            if own:
+                client.close()
+    jobs = jobs or os.cpu_count() or 1
+    if jobs <= 1 or len(items) < min_parallel:
+        out = []
+        for x in items:
+            out.append(fn(x))
+            tick(1)
+        return out
+    from multiprocessing import get_context
+    out = []
+    with get_context("spawn").Pool(min(jobs, len(items))) as pool:
+        for r in pool.imap(fn, items):
+            out.append(r)
+            tick(1)
+    return out

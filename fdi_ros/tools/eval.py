@@ -84,16 +84,23 @@ def monte_carlo(a, est, det) -> int:
     jobs_n = a.jobs or os.cpu_count()
     from ..slowstart import compile_notice
 
-    with get_context("spawn").Pool(jobs_n) as pool, compile_notice(PROG) as started:
+    if a.scheduler:                      # on a Dask cluster (tools.common.parallel_map)
+        from .common import parallel_map
         with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
-            for r in pool.imap(_mc_worker, jobs):
-                started()
+            for r in parallel_map(_mc_worker, jobs, scheduler=a.scheduler):
                 results.extend(r)
                 bar.update(len(r))
+    else:
+        with get_context("spawn").Pool(jobs_n) as pool, compile_notice(PROG) as started:
+            with tqdm(total=len(scs), desc="monte-carlo", file=sys.stderr, disable=None) as bar:
+                for r in pool.imap(_mc_worker, jobs):
+                    started()
+                    results.extend(r)
+                    bar.update(len(r))
     wall = time.perf_counter() - t0
     summary = {"set": a.set, "runs": a.monte_carlo, "variants": bool(a.variants),
                "seeds": [a.first_seed, a.first_seed + a.monte_carlo - 1], "faults": {},
-               "wall_s": round(wall, 2), "processes": jobs_n}
+               "wall_s": round(wall, 2), "processes": jobs_n if not a.scheduler else a.scheduler}
     for f in FAULT_KEYS:
         present = [r[f] for r in results if r[f]["present"]]
         delays = np.array([r["delay"] for r in present if r["detected"]], float)
@@ -218,6 +225,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", action="store_true", help="Monte-Carlo over random variants")
     ap.add_argument("--first-seed", type=nonneg_int, default=0)
     ap.add_argument("--jobs", type=nonneg_int, default=0, help="processes (default 0: one per core)")
+    ap.add_argument("--scheduler", help="dask.distributed scheduler address (tcp://host:8786): run "
+                                        "the Monte-Carlo runs and the bags on that cluster")
     ap.add_argument("--markdown", action="store_true", help="also print a Markdown results table")
     ap.add_argument("--backend", choices=("numpy", "numba", "auto"),
                     help="EKF backend (default: the preset's; numba = compiled fast path, "
@@ -241,7 +250,10 @@ def main(argv=None) -> int:
         return fail(PROG, f"--mcap writes the run of one bag; give exactly one bag "
                           f"(got {'--monte-carlo' if a.monte_carlo else len(a.bags)})")
     if a.monte_carlo:
-        return monte_carlo(a, a.estimator, det)
+        try:
+            return monte_carlo(a, a.estimator, det)
+        except RuntimeError as e:
+            return fail(PROG, str(e))
     if not a.bags:
         return fail(PROG, "give at least one bag (or --monte-carlo N)")
     for nm in ("grace", "clear_grace", "settle"):
@@ -250,9 +262,15 @@ def main(argv=None) -> int:
             return fail(PROG, f"--{nm.replace('_', '-')} must be a non-negative number of seconds, got {v}")
     results, rc = {}, 0
     n_proc = max(1, min(a.jobs or os.cpu_count() or 1, len(a.bags)))
-    if n_proc > 1:
+    jobs = [(b, a.estimator, det, a.backend, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags]
+    if a.scheduler:                      # on a Dask cluster, the same per-bag worker
+        from .common import parallel_map
+        try:
+            outs = parallel_map(_bag_worker, jobs, scheduler=a.scheduler)
+        except RuntimeError as e:
+            return fail(PROG, str(e))
+    elif n_proc > 1:
         from multiprocessing import get_context
-        jobs = [(b, a.estimator, det, a.backend, a.grace, a.clear_grace, a.settle, a.plots) for b in a.bags]
         with get_context("spawn").Pool(n_proc) as pool:
             outs = list(pool.imap(_bag_worker, jobs))
     else:
