@@ -36,8 +36,10 @@ from .parameters import FREE, NOISE, STRUCTURAL, check_free
 class Options:
     free: tuple = FREE
     substeps: int = 10
-    #: state noise intensity of the predictor's six states (the monitor preset's Q1)
-    q1: tuple = (1e-6, 1e-6, 100.0, 100.0, 1e-6, 1e-6)
+    #: state noise intensity of the predictor's six states: small, so that the identified
+    #: σ_n, σ_s, σ_d explain the innovations (with the monitor's Q1 = 100 on n_m the
+    #: likelihood cannot tell σ_n and σ_d from it); model mismatch shows up in σ_d
+    q1: tuple = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6)
     #: per-sample variance of the load random walk [(N·m)²]
     q_load: float = 1.0
     warmup: float = 0.3          # seconds of each recording not scored (filter start-up)
@@ -48,6 +50,14 @@ class Options:
     outer: int = 1
     threads: int = 0             # 0: os.cpu_count()
     noise0: tuple = (0.3, 0.002, 1.0)
+    #: spread of the prior of a parameter held at it (a factor at 95 %), for the consider term
+    prior_factor: float = 2.0
+    #: forward-difference step of the Jacobian in log parameters: 1 % (on recordings with
+    #: stiction the criterion is rough below ~1e-4 relative: the predictor's gain at standstill
+    #: is very sensitive; a 1 % step sees the trend, not the roughness)
+    diff_step: float = 1e-2
+    #: relative change of the criterion that ends the fit (the roughness's order)
+    ftol: float = 1e-6
 
 
 @dataclass
@@ -206,7 +216,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
 
         def jac(x):
             f0 = fun(x)
-            h = 1e-4
+            h = opts.diff_step
 
             def col(j):
                 for step in ((h, -h) if x[j] + h <= ub[j] else (-h,)):
@@ -219,7 +229,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             return np.column_stack(list(pool.map(col, range(len(x)))))
 
         sol = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale=1.0,
-                            ftol=1e-8, xtol=1e-6, gtol=1e-8, max_nfev=opts.max_nfev)
+                            ftol=opts.ftol, xtol=1e-4, gtol=1e-8, max_nfev=opts.max_nfev)
         say(f"  least_squares: {sol.message} nfev {sol.nfev} njev {sol.njev} cost {sol.cost:.6g} "
             f"x {np.round(sol.x, 3).tolist()}")
         vals = dict(values)
@@ -233,9 +243,19 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             if out is None:
                 return 1e30
             return float(prob.nll_terms(out)[0].sum())
-        res = minimize(nll, np.log(sigma), method="L-BFGS-B",
+        def grad(ls):
+            f0 = nll(ls)
+            h = 1e-3
+
+            def g(i):
+                e = ls.copy()
+                e[i] += h
+                return (nll(e) - f0) / h
+            return f0, np.array(list(pool.map(g, range(len(ls)))))
+
+        res = minimize(grad, np.log(sigma), jac=True, method="L-BFGS-B",
                        bounds=[(math.log(v) - 5, math.log(v) + 5) for v in sigma],
-                       options={"eps": 1e-4, "ftol": 1e-10, "maxiter": 40})
+                       options={"ftol": 1e-9, "maxiter": 25})
         return tuple(float(v) for v in np.exp(res.x))
 
     def weighting(values, sigma):
@@ -291,15 +311,25 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             say(f"not identifiable from these data: {n} ({flagged[n]}); held at its prior")
         if not names:
             break
-    # final covariance of the identified set
+    # final covariance of the identified set, plus the "consider" term of the parameters held
+    # at their prior (Schmidt consider analysis): a held parameter wrong by δ_b moves the
+    # estimates by G·δ_b, G = (J_aᵀJ_a)⁻¹J_aᵀJ_b; with δ_b ~ N(0, σ_b²) (σ_b: the prior's
+    # spread, a factor ``prior_factor`` at 95 %) the intervals widen by G Σ_b Gᵀ
     J = sol.jac if names else np.zeros((1, 0))
     m, p = J.shape
     s2 = 2.0 * sol.cost / max(m - p, 1)
+    held = list(fixed_out)
+    Jb = _columns(prob, held + list(STRUCTURAL), values, sigma, Linv, pool)
     cov = s2 * np.linalg.pinv(J.T @ J) if p else np.zeros((0, 0))
+    if held and p:
+        G = np.linalg.pinv(J.T @ J) @ J.T @ Jb[:, :len(held)]
+        sb = math.log(opts.prior_factor) / 1.96
+        cov = cov + (sb * sb) * (G @ G.T)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     sv = np.linalg.svd(J, compute_uv=False) if p else np.zeros(0)
-    # diagnostic: the structural symmetries, measured (Jacobian columns of the held names)
-    directions = _structural_directions(prob, names, values, sigma, Linv, pool, sol)
+    # diagnostic: the structural symmetries, measured (SVD with the held names' columns)
+    directions = _directions(names + held + list(STRUCTURAL), np.column_stack([J, Jb]) if p else Jb,
+                             opts.svd_tol)
     params = []
     for n in free + [s for s in STRUCTURAL if s not in free]:
         pv = float(getattr(prob.prior, n))
@@ -319,27 +349,32 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
                   nfev=prob.nfev, history=history, options=opts)
 
 
-def _structural_directions(prob, names, values, sigma, Linv, pool, sol):
-    """SVD of the Jacobian extended by the structurally held Kq and imax: the near-null
-    directions it shows (ratio to the largest singular value, loadings ≥ 0.1)."""
-    extra = list(STRUCTURAL)
-    allnames = names + extra
+def _columns(prob, names, values, sigma, Linv, pool):
+    """Forward-difference Jacobian columns (log parameters) of the weighted errors."""
     base = prob.run(values, sigma)
     f0 = (prob.innovations(base) @ Linv.T).ravel()
 
     def col(n):
         v = dict(values)
-        v[n] = float(getattr(prob.prior, n)) * math.exp(1e-4) if n in extra else values[n] * math.exp(1e-4)
+        h = prob.opts.diff_step
+        v[n] = float(v.get(n, getattr(prob.prior, n))) * math.exp(h)
         out = prob.run(v, sigma)
-        return np.zeros_like(f0) if out is None else ((prob.innovations(out) @ Linv.T).ravel() - f0) / 1e-4
-    Jx = np.column_stack([sol.jac] + list(pool.map(col, extra))) if names else \
-        np.column_stack(list(pool.map(col, extra)))
-    _, sv, Vt = np.linalg.svd(Jx, full_matrices=False)
+        return np.zeros_like(f0) if out is None else ((prob.innovations(out) @ Linv.T).ravel() - f0) / h
+    cols = list(pool.map(col, names))
+    return np.column_stack(cols) if cols else np.zeros((len(f0), 0))
+
+
+def _directions(names, J, tol):
+    """Near-null directions of J (singular value below ``tol`` × the largest): their ratio
+    and the parameters loading on them (|loading| ≥ 0.1)."""
+    if J.shape[1] == 0:
+        return []
+    _, sv, Vt = np.linalg.svd(J, full_matrices=False)
     out = []
     for i in range(len(sv)):
         ratio = sv[i] / sv[0]
-        if ratio < prob.opts.svd_tol:
-            load = {allnames[j]: round(float(Vt[i, j]), 3) for j in range(len(allnames))
+        if ratio < tol:
+            load = {names[j]: round(float(Vt[i, j]), 3) for j in range(len(names))
                     if abs(Vt[i, j]) >= 0.1}
             out.append((float(ratio), load))
     return out

@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     free = tuple(s.strip() for s in a.free.split(",") if s.strip())
     sn = float(cfg.R[0, 0]) ** 0.5
     ss = float(cfg.R[1, 1]) ** 0.5 * prior.alpha
-    opts = Options(free=free, q1=tuple(float(v) for v in cfg.Q1.diagonal()),
+    opts = Options(free=free,
                    max_rel_ci=a.max_rel_ci, threads=a.threads,
                    noise0=(sn, ss, cfg.input_noise_std or 1.0))
     t0 = time.perf_counter()
