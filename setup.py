@@ -4,6 +4,7 @@ colcon (ament_python) puts the console scripts into lib/fdi_ros/ (see setup.cfg)
 data files into share/; pip puts the scripts into the venv's bin/. Configs are shipped both
 as data files (for ``ros2 run`` / ament_index) and as package data (for the pip venv).
 """
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -19,8 +20,10 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ] + [
-        ("share/" + package_name + "/" + d, glob(d + "/*"))
-        for d in sorted(glob("bags/*")) if not d.endswith(".md")
+        # one bag per directory; a collection (bags/example_actuator/) holds bag directories
+        ("share/" + package_name + "/" + d, [f for f in glob(d + "/*") if os.path.isfile(f)])
+        for d in sorted(glob("bags/*") + glob("bags/*/*"))
+        if os.path.isdir(d) and any(os.path.isfile(f) for f in glob(d + "/*"))
     ],
     install_requires=[
         "ros-jazzy-rclpy",
@@ -36,9 +39,11 @@ setup(
     ],
     extras_require={
         # numba: the compiled EKF fast path (backend: numba|auto); tests check it equals numpy
-        "test": ["pytest", "pytest-timeout", "hypothesis", "numba", "filterpy"],
+        "test": ["pytest", "pytest-timeout", "hypothesis", "numba", "filterpy", "dask[distributed]"],
         "fast": ["numba"],
         "bench": ["filterpy", "numba"],
+        # fdi calibrate / fdi eval --scheduler ADDRESS: run on a dask.distributed cluster
+        "dask": ["dask[distributed]"],
     },
     zip_safe=True,
     maintainer="fdi_ros developers",

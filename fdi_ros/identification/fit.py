@@ -51,7 +51,7 @@ class Options:
     threads: int = 0             # 0: os.cpu_count()
     noise0: tuple = (0.3, 0.002, 1.0)
     #: spread of the prior of a parameter held at it (a factor at 95 %), for the consider term
-    prior_factor: float = 2.0
+    prior_factor: float = 3.0
     #: forward-difference step of the Jacobian in log parameters: 1 % (on recordings with
     #: stiction the criterion is rough below ~1e-4 relative: the predictor's gain at standstill
     #: is very sensitive; a 1 % step sees the trend, not the roughness)
@@ -86,6 +86,7 @@ class Result:
     cost: float
     s2: float
     samples: int
+    inflation: float
     seconds: float
     nfev: int
     history: list = field(default_factory=list)
@@ -320,7 +321,12 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     s2 = 2.0 * sol.cost / max(m - p, 1)
     held = list(fixed_out)
     Jb = _columns(prob, held + list(STRUCTURAL), values, sigma, Linv, pool)
-    cov = s2 * np.linalg.pinv(J.T @ J) if p else np.zeros((0, 0))
+    # coloured errors carry less information than their count: inflate by n/n_eff of the
+    # weighted errors (1 for white ones; Geyer's initial positive sequence, diagnostics.py)
+    from .diagnostics import effective_samples
+    e = sol.fun.reshape(-1, 2)
+    infl = max(1.0, max(len(e) / max(effective_samples(e[:, i]), 1.0) for i in range(2)))
+    cov = s2 * infl * np.linalg.pinv(J.T @ J) if p else np.zeros((0, 0))
     if held and p:
         G = np.linalg.pinv(J.T @ J) @ J.T @ Jb[:, :len(held)]
         sb = math.log(opts.prior_factor) / 1.96
@@ -345,7 +351,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     pool.shutdown()
     return Result(params=params, noise=noise, plant=prob.plant(values), sigma=sigma,
                   singular_values=sv, singular_directions=directions, cost=float(sol.cost),
-                  s2=float(s2), samples=prob.samples, seconds=time.perf_counter() - t_start,
+                  s2=float(s2), samples=prob.samples, inflation=float(infl), seconds=time.perf_counter() - t_start,
                   nfev=prob.nfev, history=history, options=opts)
 
 
@@ -365,15 +371,16 @@ def _columns(prob, names, values, sigma, Linv, pool):
 
 
 def _directions(names, J, tol):
-    """Near-null directions of J (singular value below ``tol`` × the largest): their ratio
-    and the parameters loading on them (|loading| ≥ 0.1)."""
+    """The weakest directions of J: those with a singular value below ``tol`` × the largest,
+    and at least the two weakest, with their ratio and the parameters loading on them
+    (|loading| ≥ 0.1)."""
     if J.shape[1] == 0:
         return []
     _, sv, Vt = np.linalg.svd(J, full_matrices=False)
     out = []
     for i in range(len(sv)):
         ratio = sv[i] / sv[0]
-        if ratio < tol:
+        if ratio < tol or i >= len(sv) - 2:
             load = {names[j]: round(float(Vt[i, j]), 3) for j in range(len(names))
                     if abs(Vt[i, j]) >= 0.1}
             out.append((float(ratio), load))

@@ -54,7 +54,7 @@ def format_report(result, q: dict | None = None) -> str:
     if held:
         lines.append(f"NOT identifiable from these recordings, kept at their prior: {', '.join(held)}")
     for ratio, load in result.singular_directions:
-        lines.append(f"near-singular direction of the Jacobian (σ_min/σ_max = {ratio:.1e}): "
+        lines.append(f"weak direction of the Jacobian (σ/σ_max = {ratio:.1e}): "
                      + ", ".join(f"{k} {v:+.2f}" for k, v in load.items()))
     lines.append("torque parameters (Jm, Jl, kg, dg, bm, Qcm, Qcl) are relative to the prior Kq; "
                  "scale them by Kq_true/Kq_prior if the motor constant is known otherwise")

@@ -1,0 +1,171 @@
+"""Identification of off-benchmark actuators (fdi_ros.identification) and its checks.
+
+The recovery class simulates soft-model actuators whose inertias, gear stiffness and
+damping, frictions, motor constant and velocity-loop constants differ from the benchmark's
+by 30–60 % (fixed seeds) and requires every parameter the identification declares
+identified to lie within its stated 95 % interval. The torque parameters are compared
+with their identifiable value, true × Kq_prior/Kq_true (the torque scale is structurally
+unidentifiable: parameters.py). The remaining tests cover the statistics and the errors.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fdi_ros.detection.calibrate import required_samples
+from fdi_ros.identification.data import IdentificationError, segment_from_arrays
+from fdi_ros.identification.diagnostics import effective_samples, nis_band, whiteness
+from fdi_ros.identification.fit import Options, identify
+from fdi_ros.models.actuator import ActuatorParams
+from fdi_ros.sim.actuator_sim import simulate
+from fdi_ros.sim.scenario import Scenario
+
+numba = pytest.importorskip("numba")
+
+TORQUE = ("Jm", "Jl", "kg", "dg", "bm", "Qcm", "Qcl")
+B = ActuatorParams()
+
+
+def recording(plant, duration, seed, load):
+    rng = np.random.default_rng(seed)
+    ref, t = [(0.0, 0.0)], 0.5
+    while t < duration - 0.3:
+        ref.append((t, float(rng.uniform(0.02, 0.15) * rng.choice([-1, 1]))))
+        t += rng.uniform(0.6, 1.5)
+    sc = Scenario(name=f"id{seed}", model="soft", duration=duration, reference=tuple(ref),
+                  F_a=0.0, F_s=0.0, Q_l=load, load_on=0.3 * duration, load_off=0.7 * duration,
+                  sigma_n=0.3, sigma_s=0.002, sigma_d=1.0, seed=seed)
+    sim = simulate(sc, plant)
+    return segment_from_arrays(sc.name, sim.t, sim.n_m_meas, sim.s_m_meas, sim.n_ref, plant.alpha)
+
+
+#: off-benchmark actuators: every factor is 0.4–0.7 or 1.3–1.6
+ACTUATORS = {
+    "heavy_soft_gear": dict(Jm=1.4, Jl=1.5, kg=0.6, dg=1.5, bm=1.6, Qcm=0.6, Qcl=1.4, Kq=0.7,
+                            Kr=1.35, taui=0.65, tauf=1.5),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(ACTUATORS))
+def fitted(request):
+    f = ACTUATORS[request.param]
+    true = B.with_(**{k: getattr(B, k) * v for k, v in f.items()})
+    segs = [recording(true, 30.0, 11, 40.0)]
+    res = identify(segs, B, Options(max_nfev=25))
+    return true, res
+
+
+class TestOffBenchmarkActuators:
+    def test_identified_parameters_within_their_intervals(self, fitted):
+        true, res = fitted
+        scale = B.Kq / true.Kq
+        identified = [p for p in res.params if p.status == "identified"]
+        assert len(identified) >= 6, [(p.name, p.status, p.note) for p in res.params]
+        # all at once: the stated 95 % intervals widened to simultaneous ones (Bonferroni,
+        # 1 − 0.05/n each); n separate 95 % intervals all cover with only 0.95ⁿ
+        from scipy.stats import norm
+        z = norm.ppf(1 - 0.025 / len(identified)) / 1.96
+        misses = []
+        for p in identified:
+            target = getattr(true, p.name) * (scale if p.name in TORQUE else 1.0)
+            lo = p.value * (p.lo / p.value) ** z
+            hi = p.value * (p.hi / p.value) ** z
+            if not lo <= target <= hi:
+                misses.append((p.name, target, p.value, p.lo, p.hi))
+        assert not misses, misses
+
+    def test_held_parameters_are_at_their_prior_and_said_so(self, fitted):
+        _, res = fitted
+        for p in res.params:
+            if p.status != "identified":
+                assert p.value == p.prior and p.note
+        assert {p.name for p in res.params if p.status == "structural"} == {"Kq", "imax"}
+
+    def test_noise_levels(self, fitted):
+        _, res = fitted
+        sn, ss, sd = res.sigma
+        # σ_s is sharp; σ_n within 25 %; σ_d also takes up what the parameters held at a
+        # wrong prior leave unexplained (it only grows: 1.75 here), so it is bounded below only
+        assert abs(ss / 0.002 - 1) < 0.1
+        assert abs(sn / 0.3 - 1) < 0.25 and sd > 0.85
+
+    def test_torque_scale_is_reported_singular(self, fitted):
+        _, res = fitted
+        # the weakest direction of the Jacobian extended by Kq and imax is a scale symmetry
+        assert any(r < 2e-2 and len({"Kr", "Kq", "imax"} & set(d)) >= 2
+                   for r, d in res.singular_directions), res.singular_directions
+
+
+class TestStatistics:
+    def test_whiteness_of_white_and_coloured(self):
+        rng = np.random.default_rng(0)
+        e = rng.standard_normal(5000)
+        w = whiteness(e)
+        assert w["white"] and w["fraction_outside"] <= 0.2
+        ar = np.zeros(5000)
+        for k in range(1, 5000):
+            ar[k] = 0.6 * ar[k - 1] + e[k]
+        assert not whiteness(ar)["white"]
+
+    def test_nis_band(self):
+        rng = np.random.default_rng(1)
+        nis = (rng.standard_normal((4000, 2)) ** 2).sum(1)
+        assert nis_band(nis)["inside"]
+        assert not nis_band(1.3 * nis)["inside"]
+
+    def test_effective_samples_of_ar1(self):
+        rng = np.random.default_rng(2)
+        x = np.zeros(20000)
+        for k in range(1, len(x)):
+            x[k] = 0.8 * x[k - 1] + rng.standard_normal()
+        # n (1 − ρ)/(1 + ρ) = n/9 for ρ = 0.8
+        assert abs(effective_samples(x) / (len(x) / 9) - 1) < 0.3
+
+    def test_required_samples(self):
+        assert required_samples(1e-4, 0.05) == math.ceil(math.log(0.05) / math.log(1 - 1e-4))
+        assert required_samples(1e-4, 0.05) == 29956
+        with pytest.raises(ValueError, match="false-alarm rate"):
+            required_samples(0.0, 0.05)
+
+
+class TestBadInput:
+    def _arrays(self, n=400):
+        t = np.arange(n) * 0.01
+        return t, np.zeros(n), np.zeros(n), np.zeros(n)
+
+    def test_nan(self):
+        t, a, b, c = self._arrays()
+        a[50] = np.nan
+        with pytest.raises(IdentificationError, match="NaN"):
+            segment_from_arrays("x", t, a, b, c, 0.978)
+
+    def test_irregular_stamps(self):
+        t, a, b, c = self._arrays()
+        t[100:] += 0.05
+        with pytest.raises(IdentificationError, match="not uniform"):
+            segment_from_arrays("x", t, a, b, c, 0.978)
+
+    def test_too_short(self):
+        t, a, b, c = self._arrays(50)
+        with pytest.raises(IdentificationError, match="at least"):
+            segment_from_arrays("x", t, a, b, c, 0.978)
+
+    def test_unknown_free_parameter(self):
+        seg = segment_from_arrays("x", *self._arrays(), 0.978)
+        with pytest.raises(ValueError, match="free parameters"):
+            identify([seg], B, Options(free=("Jm", "beta")))
+
+    def test_cli_errors_are_one_line(self, tmp_path, capsys):
+        from fdi_ros.tools.identify import main
+        assert main([str(tmp_path / "missing_bag")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "does not exist" in err[0]
+        assert main(["x", "--model", "linear"]) == 2
+        assert "only 'soft'" in capsys.readouterr().err
+
+    def test_faulty_bag_refused(self, capsys):
+        from fdi_ros.tools.identify import main
+        assert main(["bags/set3"]) == 2
+        assert "fault" in capsys.readouterr().err
