@@ -7,8 +7,8 @@ load Q_l as a random walk) weighted by the inverse of their sample covariance Λ
 reflective) over ``θ = log(p / p_prior)`` for the free physical parameters (bounded to a
 factor 5 either side of the prior). The noise levels σ_n, σ_s, σ_d, which set the
 predictor's gain, are then the maximum-likelihood values given θ (``scipy.optimize.minimize``
-on ``½Σ(log det S_k + r_kᵀS_k⁻¹r_k)``), and the two steps alternate (Λ re-estimated) until
-the criterion settles. At the optimum the Jacobian J of the weighted errors gives the
+on ``½Σ(log det S_k + r_kᵀS_k⁻¹r_k)``); with ``outer > 1`` the two steps alternate (Λ
+re-estimated). At the optimum the Jacobian J of the weighted errors gives the
 covariance ``s²(JᵀJ)⁻¹`` of θ, hence 95 % intervals for p; a parameter whose interval is
 wider than ``max_rel_ci`` or that loads on a near-singular direction of J (SVD, singular
 value below ``svd_tol`` × the largest) is declared not identifiable by these data, held at
@@ -256,7 +256,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
 
         res = minimize(grad, np.log(sigma), jac=True, method="L-BFGS-B",
                        bounds=[(math.log(v) - 5, math.log(v) + 5) for v in sigma],
-                       options={"ftol": 1e-9, "maxiter": 25})
+                       options={"ftol": 1e-7, "maxiter": 15})
         return tuple(float(v) for v in np.exp(res.x))
 
     def weighting(values, sigma):
@@ -272,13 +272,14 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     sol = None
     for rnd in range(4):                       # identifiability rounds
         for it in range(opts.outer):
+            if it > 0:
+                sigma = fit_noise(values, sigma)
             Linv = weighting(values, sigma)
             values, sol = fit_physical(names, values, sigma, Linv)
-            sigma = fit_noise(values, sigma)
             history.append({"round": rnd, "outer": it, "cost": float(sol.cost),
-                            "nfev": int(sol.nfev), "sigma": sigma,
+                            "nfev": int(sol.nfev), "runs": prob.nfev,
                             "seconds": round(time.perf_counter() - t_start, 2)})
-            say(f"round {rnd + 1}.{it + 1}: cost {sol.cost:.6g}, σ = {sigma}, "
+            say(f"round {rnd + 1}.{it + 1}: cost {sol.cost:.6g}, {prob.nfev} predictor runs, "
                 f"{time.perf_counter() - t_start:.1f} s")
         # identifiability at the optimum (weights fixed as in the fit)
         J = sol.jac
@@ -321,6 +322,11 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     s2 = 2.0 * sol.cost / max(m - p, 1)
     held = list(fixed_out)
     Jb = _columns(prob, held + list(STRUCTURAL), values, sigma, Linv, pool)
+    # the noise levels: maximum likelihood given the physical parameters (they set the
+    # predictor's gain; the physical fit's criterion is consistent for any fixed gain)
+    sigma = fit_noise(values, sigma)
+    say(f"noise levels σ_n, σ_s, σ_d = {tuple(round(v, 6) for v in sigma)}, {prob.nfev} predictor "
+        f"runs, {time.perf_counter() - t_start:.1f} s")
     # coloured errors carry less information than their count: inflate by n/n_eff of the
     # weighted errors (1 for white ones; Geyer's initial positive sequence, diagnostics.py)
     from .diagnostics import effective_samples
