@@ -58,3 +58,16 @@ def test_bad_scheduler_is_one_line(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("fdi calibrate: error:") and "Dask scheduler" in err[-1]
+
+
+def test_eval_bags_same_on_dask(cluster, tmp_path):
+    import json
+
+    from fdi_ros.tools.eval import main
+    bags = ["bags/set3", "bags/set4", "bags/example_actuator/fault_set3",
+            "bags/example_actuator/fault_set4"]
+    a, b = tmp_path / "local.json", tmp_path / "dask.json"
+    assert main([*bags, "--json", str(a), "--jobs", "1"]) == 0
+    assert main([*bags, "--json", str(b), "--scheduler", cluster.scheduler_address]) == 0
+    ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ja == jb and set(ja["bags"]) == set(bags)

@@ -7,8 +7,8 @@ load Q_l as a random walk) weighted by the inverse of their sample covariance Λ
 reflective) over ``θ = log(p / p_prior)`` for the free physical parameters (bounded to a
 factor 5 either side of the prior). The noise levels σ_n, σ_s, σ_d, which set the
 predictor's gain, are then the maximum-likelihood values given θ (``scipy.optimize.minimize``
-on ``½Σ(log det S_k + r_kᵀS_k⁻¹r_k)``); with ``outer > 1`` the two steps alternate (Λ
-re-estimated). At the optimum the Jacobian J of the weighted errors gives the
+on ``½Σ(log det S_k + r_kᵀS_k⁻¹r_k)``), and a last warm-started physical fit uses the
+gain and weighting they give (with ``outer > 1`` the two steps also alternate earlier). At the optimum the Jacobian J of the weighted errors gives the
 covariance ``s²(JᵀJ)⁻¹`` of θ, hence 95 % intervals for p; a parameter whose interval is
 wider than ``max_rel_ci`` or that loads on a near-singular direction of J (SVD, singular
 value below ``svd_tol`` × the largest) is declared not identifiable by these data, held at
@@ -47,6 +47,7 @@ class Options:
     svd_tol: float = 1e-3        # singular value ratio below which a direction is singular
     bound_factor: float = 5.0
     max_nfev: int = 40
+    final_nfev: int = 8          # the last fit, after the noise levels (warm start)
     outer: int = 1
     threads: int = 0             # 0: os.cpu_count()
     noise0: tuple = (0.3, 0.002, 1.0)
@@ -189,7 +190,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     fixed_out: dict = {}
     history = []
 
-    def fit_physical(names, values, sigma, Linv):
+    def fit_physical(names, values, sigma, Linv, max_nfev=None):
         p0 = np.array([getattr(prob.prior, n) for n in names], float)
         x0 = np.log(np.array([values[n] for n in names]) / p0)
         lb = np.full(len(names), -math.log(opts.bound_factor))
@@ -230,7 +231,8 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             return np.column_stack(list(pool.map(col, range(len(x)))))
 
         sol = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale=1.0,
-                            ftol=opts.ftol, xtol=1e-4, gtol=1e-8, max_nfev=opts.max_nfev)
+                            ftol=opts.ftol, xtol=1e-4, gtol=1e-8,
+                            max_nfev=max_nfev or opts.max_nfev)
         say(f"  least_squares: {sol.message} nfev {sol.nfev} njev {sol.njev} cost {sol.cost:.6g} "
             f"x {np.round(sol.x, 3).tolist()}")
         vals = dict(values)
@@ -293,7 +295,8 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
         except np.linalg.LinAlgError:
             sd = np.full(p, np.inf)
         say(f"  singular values / largest: {np.array2string(sv / sv[0], precision=2)}; weakest "
-            f"direction {dict(zip(names, np.round(Vt[-1], 2)))}; sd(log) {np.round(sd, 3).tolist()}")
+            f"direction {dict(zip(names, np.round(Vt[-1], 2).tolist()))}; "
+            f"sd(log) {np.round(sd, 3).tolist()}")
         half = np.expm1(1.96 * sd)               # relative upper half-width of the log interval
         flagged = {}
         for j, n in enumerate(names):
@@ -317,16 +320,21 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
     # at their prior (Schmidt consider analysis): a held parameter wrong by δ_b moves the
     # estimates by G·δ_b, G = (J_aᵀJ_a)⁻¹J_aᵀJ_b; with δ_b ~ N(0, σ_b²) (σ_b: the prior's
     # spread, a factor ``prior_factor`` at 95 %) the intervals widen by G Σ_b Gᵀ
+    # the noise levels: maximum likelihood given the physical parameters (they set the
+    # predictor's gain); then a last, warm-started physical fit with that gain and weighting
+    sigma = fit_noise(values, sigma)
+    say(f"noise levels σ_n, σ_s, σ_d = {tuple(round(v, 6) for v in sigma)}, {prob.nfev} predictor "
+        f"runs, {time.perf_counter() - t_start:.1f} s")
+    if names:
+        Linv = weighting(values, sigma)
+        values, sol = fit_physical(names, values, sigma, Linv, max_nfev=opts.final_nfev)
+        say(f"final fit: cost {sol.cost:.6g}, {prob.nfev} predictor runs, "
+            f"{time.perf_counter() - t_start:.1f} s")
     J = sol.jac if names else np.zeros((1, 0))
     m, p = J.shape
     s2 = 2.0 * sol.cost / max(m - p, 1)
     held = list(fixed_out)
     Jb = _columns(prob, held + list(STRUCTURAL), values, sigma, Linv, pool)
-    # the noise levels: maximum likelihood given the physical parameters (they set the
-    # predictor's gain; the physical fit's criterion is consistent for any fixed gain)
-    sigma = fit_noise(values, sigma)
-    say(f"noise levels σ_n, σ_s, σ_d = {tuple(round(v, 6) for v in sigma)}, {prob.nfev} predictor "
-        f"runs, {time.perf_counter() - t_start:.1f} s")
     # coloured errors carry less information than their count: inflate by n/n_eff of the
     # weighted errors (1 for white ones; Geyer's initial positive sequence, diagnostics.py)
     from .diagnostics import effective_samples
