@@ -183,16 +183,17 @@ def add_scale_args(ap) -> None:
 
 
 def report_sufficiency(info: dict, p: float, delta: float) -> int:
-    """Print how much data the stated rate needs against what was seen; warn (exit code 0,
-    the YAML is still written) when there is too little."""
+    """Print how much data the stated rate needs against what was seen, with a warning when
+    there is too little (exit code 0: the YAML is still written)."""
     try:
         lines = sufficiency(info, p, delta)
     except ValueError as e:
         print(f"fdi calibrate: warning: {e}", file=sys.stderr)
         return 0
+    # part of the calibration's report (stdout, after the thresholds' provenance), so that
+    # stderr keeps only the problems with the command line
     for fault, ok, text in lines:
-        print(("" if ok else "WARNING: too little data: ") + text,
-              file=sys.stdout if ok else sys.stderr)
+        print(("" if ok else "fdi calibrate: warning: too little data: ") + text)
     return 0
 
 

@@ -11,7 +11,6 @@ versus simulated outputs and the innovations' autocorrelation.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -23,13 +22,13 @@ from ..identification.parameters import FREE
 from ..identification.report import estimator_yaml, format_report, plot_fit, quality
 from ..models.actuator import ActuatorParams
 from ..paramfile import ParamFileError, config_path, load_params
-from .common import fail
+from .common import ArgParser, fail
 
 PROG = "fdi identify"
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = ArgParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("bags", nargs="+", help="fault-free bag directories (MCAP or sqlite3)")
     ap.add_argument("--model", default="soft", help="model to identify (only 'soft')")
     ap.add_argument("--base", default="ekf_nl",
