@@ -123,7 +123,7 @@ def monte_carlo(a, est, det) -> int:
               f"{fa}/{ff} ({100 * fa / max(ff, 1):.3f} %) in {runs_fa} of {len(results)} runs; "
               f"wrong isolation {wi}")
     print(f"wall time {wall:.1f} s for {len(scs)} runs (simulation + estimator + detector) "
-          f"on {jobs_n} processes")
+          + (f"on {jobs_n} processes" if not a.scheduler else f"on the Dask cluster {a.scheduler}"))
     # every run's own score (name, per fault: detection, delay, alarm intervals, FA samples),
     # so a user can find the runs behind a rate
     summary["per_run"] = [{"name": r["name"], **{f: {k: r[f][k] for k in (
