@@ -109,7 +109,7 @@ def rotor_stream(n_samples: int):
 # ----------------------------------------------------------------------------- FilterPy baselines
 def _plain_discretization(ekf, z, u, dt):
     """(Φ, Qd) exactly as ParameterEKF.predict computes them (scipy expm)."""
-    return ekf.discretization(z, u, dt)
+    return ekf._numpy.discretization(z, u, dt, ekf.ell)   # the NumPy backend's (eq. 4–6)
 
 
 def filterpy_ekf_run(cfg, t, Y, U):

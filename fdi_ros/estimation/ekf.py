@@ -195,12 +195,6 @@ class ParameterEKF:
     def _aug_f(self, z, u):
         return AugmentedDynamics(self.spec, self.ell).f(z, u)
 
-    def discretization(self, z: np.ndarray, u: np.ndarray, dt: float):
-        """(Φ, Qd) of the augmented model linearised at ``z`` over ``dt`` (eq. 4–6), as the
-        NumPy backend's prediction computes them (also used by the benchmark's FilterPy
-        baseline, so both discretise identically)."""
-        return self._numpy.discretization(z, u, dt, self.ell)
-
     def _discrete_noise(self, u: np.ndarray, dt: float, cache: bool = True) -> np.ndarray:
         """Qd of the discrete-model path (the rotor, the UKF) linearised at the current z
         (:meth:`.backends.numpy_backend.NumpyBackend.discrete_noise`)."""
