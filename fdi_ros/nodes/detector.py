@@ -53,10 +53,11 @@ from ._common import (LocalCopies, WorstLatch, apply_sched, decode_estimate, dec
                       input_subscription, ns_stamp, reset_service, run_node, status_prefix,
                       warn_unapplied_sections)
 from .cdr import encode_array
-from .detector_input import FOREIGN_SILENCE, decode_raw, follows, pub_seq, reset_reason, take_queued  # noqa: F401
+from .detector_input import (FOREIGN_SILENCE, decode_raw, follows, foreign_text,  # noqa: F401
+                             pub_seq, reset_reason, take_queued)
 from .detector_params import (DEFAULT_PRESET, NODE_PARAMS, PROG, ChangeRefused,  # noqa: F401
                               build_detector, declare_params, declare_rules, live_change,
-                              rule_spec, transplant)
+                              rule_spec, summary, transplant)
 from .detector_status import (diagnostics_statuses, index_rules, stale_statuses, stale_text,
                               status_fields, to_status, to_tuple)
 
@@ -95,11 +96,7 @@ class Detector(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
         self.executor_kind = p["executor"]
-        self.get_logger().info(
-            "faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "
-                                  f"{r.h if r.rule == 'cusum' else r.C:g})" for r in self.det.rules)
-            + f"; {p['estimate_topic']} -> {p['status_topic']} (every decision), "
-              f"{p['diagnostics_topic']} (every {p['diagnostics_period']:g} s and on level changes)")
+        self.get_logger().info(summary(self.det, p))
 
     def _on_set(self, params):
         """Live changes: validated by the start-up code, applied from the next sample."""
@@ -176,10 +173,7 @@ class Detector(Node):
                 source, seq, self.source, self.last_seq, self.last_rx_steady, now):
             self.foreign += 1
             if self.foreign in (1, 10, 100) or self.foreign % 1000 == 0:
-                self.get_logger().warning(
-                    f"estimate of another publisher's timeline ignored ({why}, epoch "
-                    f"{epoch_ns}, stamp {t_ns / 1e9:.3f} s) while the followed one is live; "
-                    f"{self.foreign} so far")
+                self.get_logger().warning(foreign_text(why, epoch_ns, t_ns, self.foreign))
             return
         if why:
             if self.epoch_ns is not None:

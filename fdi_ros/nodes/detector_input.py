@@ -76,3 +76,9 @@ def follows(source, seq, followed_source, followed_seq, followed_rx, now: float)
                                           or followed_seq is None or seq == followed_seq + 1)
     quiet = followed_rx is None or now - followed_rx >= FOREIGN_SILENCE
     return same or quiet
+
+
+def foreign_text(why: str, epoch_ns, t_ns: int, count: int) -> str:
+    """The warning for an estimate of another publisher's timeline, not followed."""
+    return (f"estimate of another publisher's timeline ignored ({why}, epoch {epoch_ns}, "
+            f"stamp {t_ns / 1e9:.3f} s) while the followed one is live; {count} so far")

@@ -98,6 +98,14 @@ def declare_params(node) -> tuple:
     return p, det, {k: v for k, v in merged.items() if k not in NODE_PARAMS}
 
 
+def summary(det, p: dict) -> str:
+    """The start-up log line: each fault's parameter, rule and threshold, and the topics."""
+    return ("faults " + ", ".join(f"{r.fault} ({r.param}, {r.rule} "
+                                  f"{r.h if r.rule == 'cusum' else r.C:g})" for r in det.rules)
+            + f"; {p['estimate_topic']} -> {p['status_topic']} (every decision), "
+              f"{p['diagnostics_topic']} (every {p['diagnostics_period']:g} s and on level changes)")
+
+
 def rule_spec(det, name: str):
     """The schema entry of a rule setting ``<fault>.<key>`` of the detector ``det`` (None if
     ``name`` is not one)."""
