@@ -416,7 +416,7 @@ def _schema_for(node):
 
     sch = getattr(node, "PARAM_SCHEMA", None)
     if sch is None:
-        kind = {"Estimator": "estimator", "DetectorNode": "detector"}.get(type(node).__name__,
+        kind = {"Estimator": "estimator", "Detector": "detector"}.get(type(node).__name__,
                                                                          node.get_name())
         sch = params.NODES.get(kind, ())
     return params.by_name(sch)
