@@ -39,6 +39,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from ..params import JOINT_RULE, names
 from .detector import ERROR, OK, WARN, Detector, DetectorConfigError, FaultRule, FaultStatus, persist, setting_number
 
 JOINT_RULES = ("vector", "nis")
@@ -69,9 +70,7 @@ class JointRule:
     def from_dict(cls, fault: str, d: dict) -> "JointRule":
         d = dict(d)
         rule = d.get("rule")
-        known = {"rule", "param", "label", "unit", "C", "window", "on_count", "off_count",
-                 "warn_fraction", "warmup", "inhibit"}
-        unknown = sorted(set(d) - known)
+        unknown = sorted(set(d) - names(JOINT_RULE))   # the one schema (fdi_ros.params)
         if unknown:
             raise DetectorConfigError(f"{fault}: unknown setting(s) {unknown} for rule {rule!r}")
         if "C" not in d:
