@@ -5,9 +5,8 @@ imports no ROS; ``nodes`` holds the thin rclpy adapters.
 
 Importing the package limits BLAS/OpenMP to one thread unless the user set the variables:
 the filters multiply 5×5…48×48 matrices, for which a multi-threaded OpenBLAS only adds
-synchronisation; on a loaded 2-core machine it made scipy's ``expm`` of a 9×9 matrix take
-19 ms instead of ~0.1 ms (EKF-NL plain path 100 ms/step instead of 2 ms). It must happen
-before numpy is first imported, hence here.
+synchronisation, which on a loaded machine makes a small ``expm`` many times slower
+(docs/PERFORMANCE.md). It must happen before numpy is first imported, hence here.
 """
 import os as _os
 

@@ -104,8 +104,8 @@ def spin_lean(node, executor, housekeeping_period: float = 1.0) -> None:
 
     rclpy's SingleThreadedExecutor rebuilds its wait set in Python on every wake (every
     subscription, timer, service, QoS event handler and guard condition of the node, through
-    generators, ExitStacks and Tasks): measured ≈ 0.1–0.3 ms of CPU per message at 100 Hz
-    with two or three wakes per measurement, several times the filter step. This loop builds
+    generators, ExitStacks and Tasks), with two or three wakes per measurement: several times
+    the filter step's CPU (docs/PERFORMANCE.md). This loop builds
     one ``rcl`` wait set for the node's subscriptions, timers and services once, and per
     wake clears and refills it (C calls) and calls the ready callbacks itself, one message
     per ready subscription per wake (readiness is level-triggered, so a queue drains over

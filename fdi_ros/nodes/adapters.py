@@ -162,8 +162,8 @@ class RotorAdapter:
         self.names = tuple(ekf.model.output_names)
         self._index = {}          # msg.name tuple -> indices of the measured DOFs (or None)
 
-    #: the node subscribes raw CDR and parses it here (2 kHz: rclpy's deserialiser costs
-    #: ~0.1 ms per JointState); None from the parser -> rclpy's deserialiser
+    #: the node subscribes raw CDR and parses it here (at 2 kHz rclpy's deserialiser is a
+    #: large share of the node's CPU); None from the parser -> rclpy's deserialiser
     parse = staticmethod(parse_joint_state)
 
     def measurement(self, msg):
@@ -206,8 +206,8 @@ class RotorAdapter:
         return shaft_input(angle, omega)
 
 
-#: the actuator's JointStates parsed from raw CDR as the rotor's (rclpy's deserialiser took
-#: ≈ 40–80 µs per message); the estimator subscribes raw when its ``raw_cdr`` is true
+#: the actuator's JointStates parsed from raw CDR as the rotor's (cheaper than rclpy's
+#: deserialiser); the estimator subscribes raw when its ``raw_cdr`` is true
 ActuatorAdapter.parse = staticmethod(parse_joint_state)
 
 

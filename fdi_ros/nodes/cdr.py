@@ -1,9 +1,9 @@
 """``diagnostic_msgs/DiagnosticArray`` as little-endian CDR bytes, written and read in Python.
 
 At the rotor's rates (2 kHz measurements, 500 estimates/s) rclpy's per-message path is a
-large share of the nodes' CPU: building the ``KeyValue`` objects of one estimate (37 of them)
-took ~0.1 ms, converting them to C and serialising in ``publish`` another ~0.1–0.4 ms, and
-``deserialize_message`` in the detector ~0.13 ms (measured, docs/ROTOR.md "Speed"). Both
+large share of the nodes' CPU: building the ``KeyValue`` objects of one estimate (37 of them),
+converting them to C and serialising them in ``publish``, and ``deserialize_message`` in the
+detector (measured in docs/ROTOR.md, "Speed"). Both
 nodes can instead publish the serialised bytes (``Publisher.publish(bytes)`` reaches typed
 subscribers unchanged) and subscribe raw. :func:`encode_array` writes exactly the
 ``DiagnosticArray`` the typed path would (same strings; checked against rclpy's
