@@ -237,13 +237,18 @@ def test_stale_after_replay_stops(pipe):
     first_stale = min(stale_seen())
     delay = first_stale - last_ok
     print(f"STALE {delay:.3f} s after the last estimate (stale_timeout {STALE_TIMEOUT} s)")
-    # never before the timeout; after it by the check period plus scheduling delay (1.03-1.09 s
-    # on a quiet machine, 1.42 s seen at load 12-17 on 2 cores)
-    assert STALE_TIMEOUT - 0.05 <= delay <= STALE_TIMEOUT + 0.75
     s = [s for a, st, s in pipe.listener.statuses(prefix, since=mark, source="decisions")
          if s.level == b"\x03" and a > last_ok][0]
     v = status_values(s)
     assert v["level"] == "3" and "no estimate" in s.message and s.hardware_id == "industrial_actuator"
+    # never before the timeout, by the detector's own clock (its message gives the age, to
+    # 0.1 s); seen from this listener the gap also holds the delivery skew of the last
+    # decisions and the STALE (under load the last decisions of a 10x burst arrive late:
+    # 0.88 s seen in CI), and after the timeout the check period plus scheduling delay
+    # (1.03-1.09 s on a quiet machine, 1.42 s seen at load 12-17 on 2 cores)
+    m = re.search(r"no estimate received for ([\d.]+) s", s.message)
+    assert m and float(m.group(1)) >= STALE_TIMEOUT - 0.05, s.message
+    assert STALE_TIMEOUT - 0.3 <= delay <= STALE_TIMEOUT + 0.75
 
 
 def test_reset_service(pipe):
