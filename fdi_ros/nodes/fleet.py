@@ -26,6 +26,20 @@ import math
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..fleet.monitor import ERROR, OK, STALE, Fleet, FleetConfigError, specs_from_params
+from ..fleet.stream import FleetStream
+from ..fleet.updater import StatusThrottle
+from .adapters import parse_joint_state
 from ._common import StartupError, all_params, run_node, status_prefix
 from .cdr import encode_array
 
@@ -107,178 +121,169 @@ class Formatter:
         return (level, name, message, hw, [("level", str(level))])
 
 
-def _node_class():
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rcl_interfaces.msg import ParameterDescriptor
-    from rclpy.clock import Clock, ClockType
-    from rclpy.node import Node
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.qos_overriding_options import QoSOverridingOptions
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
+def offer_stale(fmt, throttle, ts: float, text: str) -> list:
+    """Offer every status of every actuator as STALE (``text``) to ``throttle``; → their keys."""
+    keys = []
+    for k, (names, fname, hw) in enumerate(fmt.names):
+        for fault, (name, _r) in names.items():
+            throttle.offer((k, fault), STALE, ts, (STALE, name, text, hw, [("level", "3")]))
+            keys.append((k, fault))
+        throttle.offer((k, ""), STALE, ts, (STALE, fname, text, hw, [("level", "3")]))
+        keys.append((k, ""))
+    return keys
 
-    from ..fleet.monitor import ERROR, OK, STALE, Fleet, FleetConfigError, specs_from_params
-    from ..fleet.stream import FleetStream
-    from ..fleet.updater import StatusThrottle
-    from .adapters import parse_joint_state
 
-    class FleetNode(Node):
-        def __init__(self, argv=None):
-            super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
-            p = {}
-            for k, (default, desc) in NODE_PARAMS.items():
-                if not self.has_parameter(k):
-                    self.declare_parameter(k, default, ParameterDescriptor(
-                        description=desc, read_only=True, dynamic_typing=True))
-                p[k] = self.get_parameter(k).value
-            _check(p)
-            self.p = p
-            try:
-                specs = specs_from_params(all_params(self, exclude=NODE_PARAMS))
-                self.fleet = Fleet(specs)
-            except FleetConfigError as e:
-                raise StartupError(str(e)) from None
-            self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
-                                      p["qos_depth"])
-            self.fmt = Formatter(status_prefix(self), self.fleet)
-            self.throttle = StatusThrottle(p["diagnostics_period"])
-            qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST)
-            over = QoSOverridingOptions.with_default_policies()
-            self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
-            self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
+class FleetNode(Node):
+    def __init__(self, argv=None):
+        super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
+        p = {}
+        for k, (default, desc) in NODE_PARAMS.items():
+            if not self.has_parameter(k):
+                self.declare_parameter(k, default, ParameterDescriptor(
+                    description=desc, read_only=True, dynamic_typing=True))
+            p[k] = self.get_parameter(k).value
+        _check(p)
+        self.p = p
+        try:
+            specs = specs_from_params(all_params(self, exclude=NODE_PARAMS))
+            self.fleet = Fleet(specs)
+        except FleetConfigError as e:
+            raise StartupError(str(e)) from None
+        self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
+                                  p["qos_depth"])
+        self.fmt = Formatter(status_prefix(self), self.fleet)
+        self.throttle = StatusThrottle(p["diagnostics_period"])
+        qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST)
+        over = QoSOverridingOptions.with_default_policies()
+        self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
 
-            def js(buf):
-                m = parse_joint_state(buf)
-                return m if m is not None else deserialize_message(bytes(buf), JointState)
-            self._js = js
-            self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
-                                                     self.on_measurement, qos, raw=True,
-                                                     qos_overriding_options=over)
-            cs = self.fleet.commands
-            self.cmd_sub = self.arr_sub = None
-            if cs.uses_joint_state:
-                self.cmd_sub = self.create_subscription(JointState, p["command_topic"],
-                                                        self.on_command, qos, raw=True,
-                                                        qos_overriding_options=over)
-            if cs.uses_array:
-                self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
-                                                        self.on_array, qos,
-                                                        qos_overriding_options=over)
-            self.last_rx = None              # node clock of the latest measurement
-            self.stale = False
-            self.n_samples = 0
-            self._warned = {}
-            steady = Clock(clock_type=ClockType.STEADY_TIME)
-            self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
-            self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
-            self.executor_kind = p["executor"]
-            self.get_logger().info(
-                f"{self.fleet.n} actuator(s) "
-                + ", ".join(f"{s.name} (n_m {s.motor_joint}, s_m {s.servo_joint}, n_ref "
-                            f"{s.command.describe()}, {s.preset})" for s in specs)
-                + f" from {p['joint_states_topic']}")
+        def js(buf):
+            m = parse_joint_state(buf)
+            return m if m is not None else deserialize_message(bytes(buf), JointState)
+        self._js = js
+        self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
+                                                 self.on_measurement, qos, raw=True,
+                                                 qos_overriding_options=over)
+        cs = self.fleet.commands
+        self.cmd_sub = self.arr_sub = None
+        if cs.uses_joint_state:
+            self.cmd_sub = self.create_subscription(JointState, p["command_topic"],
+                                                    self.on_command, qos, raw=True,
+                                                    qos_overriding_options=over)
+        if cs.uses_array:
+            self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
+                                                    self.on_array, qos,
+                                                    qos_overriding_options=over)
+        self.last_rx = None              # node clock of the latest measurement
+        self.stale = False
+        self.n_samples = 0
+        self._warned = {}
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
+        self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
+        self.executor_kind = p["executor"]
+        self.get_logger().info(
+            f"{self.fleet.n} actuator(s) "
+            + ", ".join(f"{s.name} (n_m {s.motor_joint}, s_m {s.servo_joint}, n_ref "
+                        f"{s.command.describe()}, {s.preset})" for s in specs)
+            + f" from {p['joint_states_topic']}")
 
-        def _warn(self, key, text, period=2.0):
-            now = time.monotonic()
-            if now - self._warned.get(key, -1e9) >= period:
-                if len(self._warned) > 200:
-                    self._warned.clear()
-                self._warned[key] = now
-                self.get_logger().warning(text)
+    def _warn(self, key, text, period=2.0):
+        now = time.monotonic()
+        if now - self._warned.get(key, -1e9) >= period:
+            if len(self._warned) > 200:
+                self._warned.clear()
+            self._warned[key] = now
+            self.get_logger().warning(text)
 
-        # ------------------------------------------------------------ input
-        def on_measurement(self, buf):
-            self.last_rx = self.get_clock().now()
-            self._handle(self.stream.measurement(self._js(buf), time.monotonic()))
+    # ------------------------------------------------------------ input
+    def on_measurement(self, buf):
+        self.last_rx = self.get_clock().now()
+        self._handle(self.stream.measurement(self._js(buf), time.monotonic()))
 
-        def on_command(self, buf):
-            self._handle(self.stream.command(self._js(buf), time.monotonic()))
+    def on_command(self, buf):
+        self._handle(self.stream.command(self._js(buf), time.monotonic()))
 
-        def on_array(self, msg):
-            self.stream.array(msg.data)
+    def on_array(self, msg):
+        self.stream.array(msg.data)
 
-        def on_pairing_timer(self):
-            self._handle(self.stream.tick(time.monotonic()))
+    def on_pairing_timer(self):
+        self._handle(self.stream.tick(time.monotonic()))
 
-        # ------------------------------------------------------------ output
-        def _handle(self, samples):
-            notes = self.stream.notes
-            if notes:
-                for key, text in notes:
-                    self._warn(key, text)
-                notes.clear()
-            if not samples:
-                return
-            fmt, th = self.fmt, self.throttle
-            now_pub = []
-            for t_ns, outcomes in samples:
-                self.n_samples += 1
-                sts = []
-                ts = t_ns / 1e9
-                for oc in outcomes:
-                    k = oc.index
-                    if oc.statuses is None:
-                        f = fmt.filter(k, oc.level, oc.problem)
-                        sts.append(f)
-                        if th.offer((k, ""), oc.level, ts, f):
-                            now_pub.append((k, ""))
-                        if oc.level >= ERROR:
-                            self._warn(f"rej{k}", f"{self.fleet.specs[k].name}: {oc.problem}")
-                        continue
-                    if th.offer((k, ""), OK, ts, fmt.ok[k]):
-                        now_pub.append((k, ""))
-                    for s in oc.statuses:
-                        f = fmt.fault(k, s)
-                        sts.append(f)
-                        if th.offer((k, s.fault), s.level, ts, f, s.statistic):
-                            now_pub.append((k, s.fault))
-                if self.p["publish_status"]:
-                    sec, nsec = divmod(t_ns, 1_000_000_000)
-                    self.status_pub.publish(encode_array(sec, nsec, sts))
-            self.stale = False
-            if now_pub:
-                self._publish_diag(now_pub)
-
-        def _publish_diag(self, keys):
+    # ------------------------------------------------------------ output
+    def _handle(self, samples):
+        notes = self.stream.notes
+        if notes:
+            for key, text in notes:
+                self._warn(key, text)
+            notes.clear()
+        if not samples:
+            return
+        fmt, th = self.fmt, self.throttle
+        now_pub = []
+        for t_ns, outcomes in samples:
+            self.n_samples += 1
             sts = []
-            for key in keys:
-                st = self.throttle.take(key)
-                if st is None:
+            ts = t_ns / 1e9
+            for oc in outcomes:
+                k = oc.index
+                if oc.statuses is None:
+                    f = fmt.filter(k, oc.level, oc.problem)
+                    sts.append(f)
+                    if th.offer((k, ""), oc.level, ts, f):
+                        now_pub.append((k, ""))
+                    if oc.level >= ERROR:
+                        self._warn(f"rej{k}", f"{self.fleet.specs[k].name}: {oc.problem}")
                     continue
-                if key[1] == "":                       # a filter status: the counters now
-                    c = self.fleet.units[key[0]].counts
-                    st = st[:4] + (st[4] + [(n, str(v)) for n, v in c.items()],)
-                sts.append(st)
-            if sts:
-                now = self.get_clock().now().nanoseconds
-                sec, nsec = divmod(now, 1_000_000_000)
-                self.diag_pub.publish(encode_array(sec, nsec, sts))
+                if th.offer((k, ""), OK, ts, fmt.ok[k]):
+                    now_pub.append((k, ""))
+                for s in oc.statuses:
+                    f = fmt.fault(k, s)
+                    sts.append(f)
+                    if th.offer((k, s.fault), s.level, ts, f, s.statistic):
+                        now_pub.append((k, s.fault))
+            if self.p["publish_status"]:
+                sec, nsec = divmod(t_ns, 1_000_000_000)
+                self.status_pub.publish(encode_array(sec, nsec, sts))
+        self.stale = False
+        if now_pub:
+            self._publish_diag(now_pub)
 
-        def on_diag_timer(self):
-            now = self.get_clock().now()
-            if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
-                if not self.stale:
-                    self.stale = True
-                    text = ("no measurement received yet" if self.last_rx is None else
-                            f"no measurement for {self.p['stale_timeout']:g} s")
-                    if self.last_rx is not None:
-                        self.get_logger().warning(f"{text}: statuses STALE")
-                    ts = now.nanoseconds / 1e9
-                    keys = []
-                    for k, (names, fname, hw) in enumerate(self.fmt.names):
-                        for fault, (name, _r) in names.items():
-                            self.throttle.offer((k, fault), STALE, ts, (STALE, name, text, hw, [("level", "3")]))
-                            keys.append((k, fault))
-                        self.throttle.offer((k, ""), STALE, ts, (STALE, fname, text, hw, [("level", "3")]))
-                        keys.append((k, ""))
-                    self._publish_diag(keys)
-                    self.throttle.due(now.nanoseconds / 1e9)
-                    return
-            if self.throttle.due(now.nanoseconds / 1e9):
-                self._publish_diag(self.throttle.keys())
+    def _publish_diag(self, keys):
+        sts = []
+        for key in keys:
+            st = self.throttle.take(key)
+            if st is None:
+                continue
+            if key[1] == "":                       # a filter status: the counters now
+                c = self.fleet.units[key[0]].counts
+                st = st[:4] + (st[4] + [(n, str(v)) for n, v in c.items()],)
+            sts.append(st)
+        if sts:
+            now = self.get_clock().now().nanoseconds
+            sec, nsec = divmod(now, 1_000_000_000)
+            self.diag_pub.publish(encode_array(sec, nsec, sts))
 
+    def on_diag_timer(self):
+        now = self.get_clock().now()
+        if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
+            if not self.stale:
+                self.stale = True
+                text = ("no measurement received yet" if self.last_rx is None else
+                        f"no measurement for {self.p['stale_timeout']:g} s")
+                if self.last_rx is not None:
+                    self.get_logger().warning(f"{text}: statuses STALE")
+                self._publish_diag(offer_stale(self.fmt, self.throttle, now.nanoseconds / 1e9, text))
+                self.throttle.due(now.nanoseconds / 1e9)
+                return
+        if self.throttle.due(now.nanoseconds / 1e9):
+            self._publish_diag(self.throttle.keys())
+
+
+def _node_class():
+    """The node class (kept for callers of the earlier factory)."""
     return FleetNode
 
 
