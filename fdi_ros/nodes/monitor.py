@@ -44,6 +44,60 @@ def _default_bag():
     return None
 
 
+def _inputs(a):
+    """(bag, estimator file, detector file) from the arguments, or an error text."""
+    from ..paramfile import bag_path
+
+    if a.bag:
+        bag = Path(a.bag)
+        if not bag.exists():
+            try:
+                bag = bag_path(a.bag)
+            except FileNotFoundError:
+                return f"bag {a.bag} does not exist"
+    else:
+        bag = _default_bag()
+        if bag is None:
+            return "no shipped bag found (run 'fdi make-bags'); give a BAG"
+    est_file = _find_config(a.estimator, () if a.estimator != "ekf_nl" else ("ekf_nl_seed",))
+    if est_file is None:
+        return f"no estimator parameter file {a.estimator!r} in config/"
+    preset = Path(est_file).stem
+    if a.detector:
+        det_file = _find_config(a.detector)
+    else:
+        det_file = _find_config(f"detector_{preset}", (f"detector_{preset.replace('_seed', '')}",))
+        if det_file is None:
+            cands = sorted(Path(est_file).parent.glob("detector_*.yaml"))
+            det_file = cands[0] if cands else None
+    if det_file is None:
+        return f"no detector parameter file for {preset} (run 'fdi calibrate' or give --detector)"
+    return bag, est_file, det_file
+
+
+def _summary(seq: dict, stamps: list, data, first: int, wall: float) -> None:
+    """Print the alarm intervals of the live run against the bag's true fault windows."""
+    from .reference import alarm_intervals
+
+    print(f"summary ({len(seq)}/{len(stamps)} samples diagnosed, {wall:.1f} s wall):")
+    ordered = sorted(seq.items())
+    iv = alarm_intervals(ordered)
+    windows = data.fault_windows()
+    key_of = {"actuator current": "actuator_current", "position sensor": "position_sensor"}
+    for label in sorted(iv):
+        runs = ", ".join(f"{(s0 - first) / 1e9:.2f}-{(s1 - first) / 1e9:.2f} s" for s0, s1 in iv[label]) or "none"
+        w = windows.get(key_of.get(label, label))
+        extra = ""
+        if w:
+            hits = [s0 for s0, s1 in iv[label] if (s1 - first) / 1e9 >= w[0]]
+            extra = (f"; true fault {w[0]:.2f}-{w[1]:.2f} s, first alarm after onset "
+                     f"{(hits[0] - first) / 1e9 - w[0]:+.2f} s" if hits else
+                     f"; true fault {w[0]:.2f}-{w[1]:.2f} s, not detected")
+        else:
+            extra = "; no true fault in this bag"
+        print(f"  {label:<16} alarms: {runs}{extra}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="fdi monitor", description=__doc__.splitlines()[0])
     ap.add_argument("bag", nargs="?", help="bag directory or shipped set name (default: set4, else set3)")
@@ -63,32 +117,12 @@ def main(argv=None) -> int:
     if not (a.rate > 0 and math.isfinite(a.rate)):
         return fail(f"--rate must be a positive number, got {a.rate}")
     from ..bagio.actuator_bag import BagError, read_actuator_bag
-    from ..paramfile import ParamFileError, bag_path, load_params
+    from ..paramfile import ParamFileError, load_params
 
-    if a.bag:
-        bag = Path(a.bag)
-        if not bag.exists():
-            try:
-                bag = bag_path(a.bag)
-            except FileNotFoundError:
-                return fail(f"bag {a.bag} does not exist")
-    else:
-        bag = _default_bag()
-        if bag is None:
-            return fail("no shipped bag found (run 'fdi make-bags'); give a BAG")
-    est_file = _find_config(a.estimator, () if a.estimator != "ekf_nl" else ("ekf_nl_seed",))
-    if est_file is None:
-        return fail(f"no estimator parameter file {a.estimator!r} in config/")
-    preset = Path(est_file).stem
-    if a.detector:
-        det_file = _find_config(a.detector)
-    else:
-        det_file = _find_config(f"detector_{preset}", (f"detector_{preset.replace('_seed', '')}",))
-        if det_file is None:
-            cands = sorted(Path(est_file).parent.glob("detector_*.yaml"))
-            det_file = cands[0] if cands else None
-    if det_file is None:
-        return fail(f"no detector parameter file for {preset} (run 'fdi calibrate' or give --detector)")
+    found = _inputs(a)
+    if isinstance(found, str):
+        return fail(found)
+    bag, est_file, det_file = found
     try:
         data = read_actuator_bag(bag)
         est_params = load_params(est_file, "estimator")
@@ -188,26 +222,9 @@ def main(argv=None) -> int:
                 return fail(f"{p.node} exited with code {p.poll()}:\n{p.output().strip()}")
         if not done:
             return fail(f"no diagnostics for the last sample after {a.timeout:g} s")
-        from .reference import alarm_intervals, offline_statuses
+        from .reference import offline_statuses
 
-        wall = time.monotonic() - t_start
-        print(f"summary ({len(seq)}/{len(stamps)} samples diagnosed, {wall:.1f} s wall):")
-        ordered = sorted(seq.items())
-        iv = alarm_intervals(ordered)
-        windows = data.fault_windows()
-        key_of = {"actuator current": "actuator_current", "position sensor": "position_sensor"}
-        for label in sorted(iv):
-            runs = ", ".join(f"{(s0 - first) / 1e9:.2f}-{(s1 - first) / 1e9:.2f} s" for s0, s1 in iv[label]) or "none"
-            w = windows.get(key_of.get(label, label))
-            extra = ""
-            if w:
-                hits = [s0 for s0, s1 in iv[label] if (s1 - first) / 1e9 >= w[0]]
-                extra = (f"; true fault {w[0]:.2f}-{w[1]:.2f} s, first alarm after onset "
-                         f"{(hits[0] - first) / 1e9 - w[0]:+.2f} s" if hits else
-                         f"; true fault {w[0]:.2f}-{w[1]:.2f} s, not detected")
-            else:
-                extra = "; no true fault in this bag"
-            print(f"  {label:<16} alarms: {runs}{extra}")
+        _summary(seq, stamps, data, first, time.monotonic() - t_start)
         if not a.no_check:
             ref = offline_statuses(bag, est_params, det_params)
             lab = {"actuator_current": "actuator current", "position_sensor": "position sensor"}
