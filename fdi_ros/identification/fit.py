@@ -316,10 +316,6 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             say(f"not identifiable from these data: {n} ({flagged[n]}); held at its prior")
         if not names:
             break
-    # final covariance of the identified set, plus the "consider" term of the parameters held
-    # at their prior (Schmidt consider analysis): a held parameter wrong by δ_b moves the
-    # estimates by G·δ_b, G = (J_aᵀJ_a)⁻¹J_aᵀJ_b; with δ_b ~ N(0, σ_b²) (σ_b: the prior's
-    # spread, a factor ``prior_factor`` at 95 %) the intervals widen by G Σ_b Gᵀ
     # the noise levels: maximum likelihood given the physical parameters (they set the
     # predictor's gain); then a last, warm-started physical fit with that gain and weighting
     sigma = fit_noise(values, sigma)
@@ -331,28 +327,53 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
         say(f"final fit: cost {sol.cost:.6g}, {prob.nfev} predictor runs, "
             f"{time.perf_counter() - t_start:.1f} s")
     J = sol.jac if names else np.zeros((1, 0))
-    m, p = J.shape
-    s2 = 2.0 * sol.cost / max(m - p, 1)
+    p = J.shape[1]
     held = list(fixed_out)
     Jb = _columns(prob, held + list(STRUCTURAL), values, sigma, Linv, pool)
-    # coloured errors carry less information than their count: inflate by n/n_eff of the
-    # weighted errors (1 for white ones; Geyer's initial positive sequence, diagnostics.py)
-    from .diagnostics import effective_samples
-    e = sol.fun.reshape(-1, 2)
-    infl = max(1.0, max(len(e) / max(effective_samples(e[:, i]), 1.0) for i in range(2)))
-    cov = s2 * infl * np.linalg.pinv(J.T @ J) if p else np.zeros((0, 0))
-    if held and p:
-        G = np.linalg.pinv(J.T @ J) @ J.T @ Jb[:, :len(held)]
-        sb = math.log(opts.prior_factor) / 1.96
-        cov = cov + (sb * sb) * (G @ G.T)
+    cov, s2, infl = _covariance(sol, J, Jb[:, :len(held)], opts.prior_factor)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     sv = np.linalg.svd(J, compute_uv=False) if p else np.zeros(0)
     # diagnostic: the structural symmetries, measured (SVD with the held names' columns)
     directions = _directions(names + held + list(STRUCTURAL), np.column_stack([J, Jb]) if p else Jb,
                              opts.svd_tol)
+    params = _estimates(prob.prior, free, names, values, sd, fixed_out)
+    noise = _noise_intervals(prob, values, sigma)
+    pool.shutdown()
+    return Result(params=params, noise=noise, plant=prob.plant(values), sigma=sigma,
+                  singular_values=sv, singular_directions=directions, cost=float(sol.cost),
+                  s2=float(s2), samples=prob.samples, inflation=float(infl), seconds=time.perf_counter() - t_start,
+                  nfev=prob.nfev, history=history, options=opts)
+
+
+def _covariance(sol, J, Jb, prior_factor: float):
+    """(cov, s², inflation) of the identified log-parameters at the optimum ``sol``.
+
+    cov = s²·infl·(JᵀJ)⁻¹: coloured errors carry less information than their count, so it is
+    inflated by n/n_eff of the weighted errors (1 for white ones; Geyer's initial positive
+    sequence, diagnostics.py). Plus the "consider" term of the parameters held at their prior
+    (Schmidt consider analysis, columns ``Jb``): a held parameter wrong by δ_b moves the
+    estimates by G·δ_b, G = (JᵀJ)⁻¹JᵀJ_b; with δ_b ~ N(0, σ_b²) (σ_b: the prior's spread, a
+    factor ``prior_factor`` at 95 %) the intervals widen by G Σ_b Gᵀ."""
+    from .diagnostics import effective_samples
+
+    m, p = J.shape
+    s2 = 2.0 * sol.cost / max(m - p, 1)
+    e = sol.fun.reshape(-1, 2)
+    infl = max(1.0, max(len(e) / max(effective_samples(e[:, i]), 1.0) for i in range(2)))
+    cov = s2 * infl * np.linalg.pinv(J.T @ J) if p else np.zeros((0, 0))
+    if Jb.shape[1] and p:
+        G = np.linalg.pinv(J.T @ J) @ J.T @ Jb
+        sb = math.log(prior_factor) / 1.96
+        cov = cov + (sb * sb) * (G @ G.T)
+    return cov, s2, infl
+
+
+def _estimates(prior, free, names, values, sd, fixed_out) -> list:
+    """One ParamEstimate per free and structural parameter: identified ones with their 95 %
+    interval (log scale, σ ``sd``), the others at their prior with the reason."""
     params = []
     for n in free + [s for s in STRUCTURAL if s not in free]:
-        pv = float(getattr(prob.prior, n))
+        pv = float(getattr(prior, n))
         if n in names:
             j = names.index(n)
             v = values[n]
@@ -361,12 +382,7 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
             params.append(ParamEstimate(n, pv, pv, status="not identifiable", note=fixed_out[n]))
         else:
             params.append(ParamEstimate(n, pv, pv, status="structural", note=STRUCTURAL[n]))
-    noise = _noise_intervals(prob, values, sigma)
-    pool.shutdown()
-    return Result(params=params, noise=noise, plant=prob.plant(values), sigma=sigma,
-                  singular_values=sv, singular_directions=directions, cost=float(sol.cost),
-                  s2=float(s2), samples=prob.samples, inflation=float(infl), seconds=time.perf_counter() - t_start,
-                  nfev=prob.nfev, history=history, options=opts)
+    return params
 
 
 def _columns(prob, names, values, sigma, Linv, pool):
