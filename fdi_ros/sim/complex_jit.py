@@ -104,6 +104,29 @@ def _substep(c, h, x0, x1, x2, x3, x4, x5, u0, p0, p2):
 
 
 @njit(cache=True, nogil=True)
+def _sample(alpha, Kp, nmax, T_over_Tip, k, x0, x1, x2, x3, x4, x5, esum, s_ref, f_s, v_n, v_s,
+            v_d, n_m_out, s_m_out, n_ref_out, xs):
+    """Sample k of the digital loop: the measurements (noise, sensor fault), the position PI
+    and its speed command, recorded with the true states; → (the PI's new sum, the speed
+    demand applied over the sample, command plus v_d)."""
+    s_m = alpha * x4 + f_s[k] + v_s[k]
+    n_m_meas = x2 + v_n[k]
+    e_p = s_ref[k] - s_m
+    esum += e_p
+    n_ref = _clip(Kp * (e_p + T_over_Tip * esum), -nmax, nmax)
+    n_m_out[k] = n_m_meas
+    s_m_out[k] = s_m
+    n_ref_out[k] = n_ref
+    xs[k, 0] = x0
+    xs[k, 1] = x1
+    xs[k, 2] = x2
+    xs[k, 3] = x3
+    xs[k, 4] = x4
+    xs[k, 5] = x5
+    return esum, n_ref + v_d[k]
+
+
+@njit(cache=True, nogil=True)
 def run_complex(c, T_over_Tip, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa, ql, n_m_out, s_m_out,
                 n_ref_out, xs):
     """One seed: K samples (``fa``, ``ql`` of shape (K, nsub) on the sub-step grid);
@@ -113,21 +136,8 @@ def run_complex(c, T_over_Tip, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa, ql, n_m_o
     x0 = x1 = x2 = x3 = x4 = x5 = 0.0
     esum = 0.0
     for k in range(K):
-        s_m = alpha * x4 + f_s[k] + v_s[k]
-        n_m_meas = x2 + v_n[k]
-        e_p = s_ref[k] - s_m
-        esum += e_p
-        n_ref = _clip(Kp * (e_p + T_over_Tip * esum), -nmax, nmax)
-        n_m_out[k] = n_m_meas
-        s_m_out[k] = s_m
-        n_ref_out[k] = n_ref
-        xs[k, 0] = x0
-        xs[k, 1] = x1
-        xs[k, 2] = x2
-        xs[k, 3] = x3
-        xs[k, 4] = x4
-        xs[k, 5] = x5
-        u0 = n_ref + v_d[k]
+        esum, u0 = _sample(alpha, Kp, nmax, T_over_Tip, k, x0, x1, x2, x3, x4, x5, esum, s_ref,
+                           f_s, v_n, v_s, v_d, n_m_out, s_m_out, n_ref_out, xs)
         for j in range(nsub):
             x0, x1, x2, x3, x4, x5 = _substep(c, h, x0, x1, x2, x3, x4, x5, u0, fa[k, j],
                                               ql[k, j])
@@ -157,21 +167,8 @@ def run_complex_pw(c, T_over_Tip, T, h, nsub, s_ref, f_s, v_n, v_s, v_d, fa_t, f
     ia = -1
     il = -1
     for k in range(K):
-        s_m = alpha * x4 + f_s[k] + v_s[k]
-        n_m_meas = x2 + v_n[k]
-        e_p = s_ref[k] - s_m
-        esum += e_p
-        n_ref = _clip(Kp * (e_p + T_over_Tip * esum), -nmax, nmax)
-        n_m_out[k] = n_m_meas
-        s_m_out[k] = s_m
-        n_ref_out[k] = n_ref
-        xs[k, 0] = x0
-        xs[k, 1] = x1
-        xs[k, 2] = x2
-        xs[k, 3] = x3
-        xs[k, 4] = x4
-        xs[k, 5] = x5
-        u0 = n_ref + v_d[k]
+        esum, u0 = _sample(alpha, Kp, nmax, T_over_Tip, k, x0, x1, x2, x3, x4, x5, esum, s_ref,
+                           f_s, v_n, v_s, v_d, n_m_out, s_m_out, n_ref_out, xs)
         for j in range(nsub):
             t = k * T + j * h
             ia = _pw_index(fa_t, ia, t)
