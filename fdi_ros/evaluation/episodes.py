@@ -227,7 +227,7 @@ def legacy_score(t, active: dict, episodes: dict, grace: float = 0.05) -> dict:
     """The fields of :func:`fdi_ros.evaluation.runner.score` (first detection, delay, alarm
     intervals, false-alarm and wrong-isolation samples) for runs with several episodes per
     fault: windows are the union of the episodes' [onset, end + grace]; first detection and
-    delay are the first episode's. With one episode per fault it equals ``runner.score``."""
+    delay are the first episode's. ``runner.score`` is its one-episode case."""
     from .runner import intervals
     t = np.asarray(t, float)
     masks = {f: _window_mask(t, episodes.get(f, []), grace) for f in active}

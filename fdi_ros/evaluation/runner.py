@@ -130,36 +130,12 @@ def intervals(t: np.ndarray, active: np.ndarray) -> list:
 
 
 def score(rr: RunResult, windows: dict, grace: float = 0.05) -> dict:
-    """Score alarms against the fault windows (onset, end) of each fault (None = absent)."""
-    t = rr.t
-    out = {}
-    masks = {}
-    for f in rr.active:
-        w = windows.get(f)
-        masks[f] = np.zeros(len(t), bool) if w is None else (t >= w[0] - 1e-9) & (t <= w[1] + grace + 1e-9)
-    for f, act in rr.active.items():
-        w = windows.get(f)
-        own = masks[f]
-        others = np.zeros(len(t), bool)
-        for g, m in masks.items():
-            if g != f:
-                others |= m
-        first = None
-        if w is not None:
-            hit = np.flatnonzero(act & own)
-            first = float(t[hit[0]]) if hit.size else None
-        out[f] = {
-            "present": w is not None,
-            "onset": None if w is None else float(w[0]),
-            "first_detection": first,
-            "delay": None if first is None else round(first - w[0], 6),
-            "detected": first is not None,
-            "alarms": intervals(t, act),
-            "false_alarm_samples": int(np.sum(act & ~own)),
-            "wrong_isolation_samples": int(np.sum(act & ~own & others)),
-            "fault_free_samples": int(np.sum(~own)),
-        }
-    return out
+    """Score alarms against the fault windows (onset, end) of each fault (None = absent): the
+    one-episode case of :func:`fdi_ros.evaluation.episodes.legacy_score`."""
+    from .episodes import legacy_score
+
+    eps = {f: [] if w is None else [{"onset": w[0], "end": w[1]}] for f, w in windows.items()}
+    return legacy_score(rr.t, rr.active, eps, grace)
 
 
 def format_score(name: str, sc: dict) -> str:
