@@ -18,19 +18,10 @@ import math
 
 import numpy as np
 
+# numba is optional (extra "fast"): the import shim lives once, in models.actuator_jit
+from ...models.actuator_jit import HAVE_NUMBA, njit
 from ..jit_cache import guard as _jit_guard
 from . import base
-
-try:  # numba is optional (extra "fast"); without it the NumPy backend is used
-    from numba import njit
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - exercised only without numba
-    HAVE_NUMBA = False
-
-    def njit(*a, **k):  # type: ignore[no-redef]
-        if a and callable(a[0]):
-            return a[0]
-        return lambda f: f
 
 
 def available() -> bool:
