@@ -7,7 +7,9 @@ a file and ``-p``), its two publishers replaced by recorders, its callbacks call
 with CDR estimates (as the raw subscription hands them over) and its periodic timer's
 callback called by the test: deterministic, no DDS timing. ``set_parameters`` goes through
 the descriptors (read-only, ranges) and the node's on-set callback exactly as ``ros2 param
-set`` does. The ``WorstLatch`` itself is tested without ROS.
+set`` does. The ``StatusThrottle`` itself (the rule of the detector and fleet nodes) is
+tested without ROS: a one-sample ERROR at any phase is seen by a reader that samples the
+latest status once per second at any phase, and a drop is published at once.
 """
 from __future__ import annotations
 
@@ -18,32 +20,103 @@ from types import SimpleNamespace
 
 import pytest
 
-from fdi_ros.nodes._common import WorstLatch
+from fdi_ros.status_throttle import StatusThrottle
 
 DT = 10_000_000          # 10 ms between estimates
 T0 = 1_000_000_000       # stamp of the first
 
 
-# ----------------------------------------------------------------------------- ROS-free latch
-def test_latch_keeps_a_one_sample_alarm_for_the_next_report():
-    lt = WorstLatch()
-    assert lt.update("a", 0, 0.00, 0.1, 0.0, "ok")          # first sample: publish at once
-    assert not lt.update("a", 0, 0.01, 0.2, 0.0, "ok")
-    assert lt.update("a", 2, 0.02, 9.0, 4.0, "alarm")       # rises: at once
-    assert not lt.update("a", 0, 0.03, 0.1, 0.0, "ok")      # falls: not at once
-    lv, msg, vals = lt.report("a")
-    v = dict(vals)
-    assert lv == 2 and v["level_now"] == "0" and v["worst_onset"] == 0.02 and v["worst_end"] == 0.02
-    assert v["peak_statistic"] == 9.0 and v["peak_estimate"] == 4.0 and "ERROR since the last report" in msg
-    lt.roll()                                                # periodic report made
-    lv, _, vals = lt.report("a")
-    assert lv == 0 and dict(vals)["samples"] == "0"
-    # an alarm that is still on at the report stays in the next window, with its onset
-    lt.update("a", 2, 0.04, 5.0, 2.0, "alarm")
-    lt.roll()
-    lt.update("a", 2, 0.05, 6.0, 2.5, "alarm")
-    lv, _, vals = lt.report("a")
-    assert lv == 2 and dict(vals)["worst_onset"] == 0.04 and dict(vals)["peak_statistic"] == 6.0
+# ----------------------------------------------------------------------------- ROS-free throttle
+def publisher(th, levels, t0=0.0, dt=0.01, stats=None):
+    """A node's loop: one sample of status "a" every ``dt`` s with ``levels[i]``, published at
+    once when :meth:`offer` says so and every period (:meth:`due`, :meth:`roll`). → the
+    publications [(time, level, message, {values})] and the at-once ones."""
+    pubs, at_once = [], []
+    for i, lv in enumerate(levels):
+        t = t0 + i * dt
+        if th.due(t):
+            pubs.append((t,) + _rep(th))
+            th.roll()
+        st = float(i) if stats is None else stats[i]
+        if th.offer("a", lv, t, st, 10.0 * st, f"level {lv} at {i}"):
+            pubs.append((t,) + _rep(th))
+            at_once.append(pubs[-1])
+    return pubs, at_once
+
+
+def _rep(th):
+    lv, msg, vals = th.report("a")
+    return lv, msg, dict(vals)
+
+
+def latest(pubs, t):
+    """What a reader that shows the latest status sees at time t."""
+    seen = [p for p in pubs if p[0] <= t]
+    return seen[-1][1] if seen else None
+
+
+@pytest.mark.parametrize("period", [1.0, 0.5])
+def test_one_sample_error_is_seen_by_a_1hz_reader_at_any_phase(period):
+    """100 Hz samples, one ERROR sample at each of the 100 phases of a second; a reader
+    that shows the latest status once per period (at the default 1.0 s: diagnostic_aggregator,
+    rqt_robot_monitor at 1 Hz) at each of 20 phases sees the ERROR every time."""
+    for phase in range(100):
+        levels = [0] * 500
+        levels[150 + phase] = 2
+        th = StatusThrottle(period)
+        pubs, at_once = publisher(th, levels)
+        # at once on both level changes: the rise and the drop
+        t_err, t_drop = (150 + phase) * 0.01, (151 + phase) * 0.01
+        rise = [p for p in at_once if abs(p[0] - t_err) < 1e-9]
+        drop = [p for p in at_once if abs(p[0] - t_drop) < 1e-9]
+        assert rise and rise[0][1] == 2 and rise[0][3]["level_now"] == "2"
+        # the drop is on the topic at once: level_now and the message say OK, the level
+        # stays the window's worst (else the alarm would be visible for one sample only)
+        assert drop and drop[0][1] == 2 and drop[0][3]["level_now"] == "0", drop
+        assert "ERROR since the last report" in drop[0][2] and "now OK: level 0" in drop[0][2]
+        for r0 in range(20):
+            reads = [latest(pubs, (r0 / 20 + m) * period) for m in range(int(4 / period))]
+            assert 2 in reads, (phase, r0, reads)
+        # the ERROR is the published level for at least one period, then OK again
+        t_ok = min(p[0] for p in pubs if p[0] > t_err and p[1] == 0)
+        assert t_ok - t_err >= period - 1e-9 and latest(pubs, 4.99) == 0
+
+
+def test_episode_values_and_a_level_held_across_periods():
+    th = StatusThrottle(1.0)
+    assert th.due(0.0) is False                              # the first call starts the period
+    assert th.offer("a", 0, 0.00, 0.1, 0.0, "ok") is True    # a status's first sample: at once
+    assert th.offer("a", 0, 0.01, 0.2, 0.0, "ok") is False
+    assert th.offer("a", 2, 0.02, 9.0, 4.0, "alarm") is True      # rise: at once
+    assert th.offer("a", 2, 0.03, 12.0, 5.0, "alarm peak") is False
+    assert th.offer("a", 1, 0.04, 2.0, 1.0, "warn") is True       # drop: at once
+    lv, msg, v = _rep(th)
+    assert lv == 2 and v["level_now"] == "1" and v["worst_onset"] == 0.02 and v["worst_end"] == 0.03
+    assert v["peak_statistic"] == 12.0 and v["peak_time"] == 0.03 and v["peak_estimate"] == 5.0
+    assert v["samples"] == "5"
+    assert msg == "ERROR since the last report, from t=0.020 to 0.030 s: alarm peak; now WARN: warn"
+    assert th.due(0.5) is False and th.due(1.0) is True
+    th.roll()                                                # periodic publication made
+    lv, msg, v = _rep(th)
+    assert lv == 1 and v["samples"] == "0" and msg == "warn" and v["worst_onset"] == 0.04
+    # an alarm still on at a periodic publication stays in the next window, onset kept
+    th.offer("a", 2, 1.10, 5.0, 2.0, "alarm")
+    th.roll()
+    lv, _, v = _rep(th)
+    assert lv == 2 and v["worst_onset"] == 1.10 and v["peak_statistic"] == 5.0
+    th.offer("a", 2, 1.20, 6.0, 2.5, "alarm")
+    th.offer("a", 0, 1.30, 0.0, 0.0, "ok")
+    lv, _, v = _rep(th)
+    assert lv == 2 and v["worst_onset"] == 1.10 and v["peak_statistic"] == 6.0 and v["level_now"] == "0"
+    th.roll()
+    assert _rep(th)[0] == 0 and "a" in th and "b" not in th and th.keys() == ["a"]
+    # a status without a statistic (NaN) has no peak; STALE is a level like the others
+    assert th.offer("b", 3, 2.0, message="no data") is True
+    lv, msg, v = th.report("b")
+    v = dict(v)
+    assert lv == 3 and msg == "no data" and math.isnan(v["peak_statistic"]) and math.isnan(v["peak_time"])
+    with pytest.raises(ValueError, match="diagnostics_period"):
+        StatusThrottle(0.0)
 
 
 # ----------------------------------------------------------------------------- the node
@@ -135,24 +208,59 @@ def test_diagnostics_period_worst_level_and_stamps(ros_env, tmp_path):
         assert [st for st, _ in dec] == [T0 + k * DT for k in range(100)]
         lv = [dict((nm, l) for nm, l, _, _ in sts)["detector: actuator current"] for _, sts in dec]
         assert lv[40] == 2 and lv.count(2) == 1
-        # /diagnostics: at once on the first sample and when the alarm rose, not when it fell
+        # /diagnostics: at once on the first sample and on each level change: the rise and
+        # the drop
         diag = arrays(n.diag_pub)
-        assert len(diag) == 2, [(st, [(nm, l) for nm, l, _, _ in s]) for st, s in diag]
+        assert len(diag) == 3, [(st, [(nm, l) for nm, l, _, _ in s]) for st, s in diag]
         now = time.time_ns()
         for st, _ in diag:     # node clock (wall time here), not the estimate's stamp
             assert abs(st - now) < 60e9
-        assert current(n.diag_pub)["actuator current"][0] == 2
-        # the periodic report: still ERROR (the one-sample alarm of this period), its episode
+        assert current(n.diag_pub, 1)["actuator current"][0] == 2
+        # the drop, published at once: the level stays this window's worst (ERROR), the
+        # sample's level and the message say OK
+        lv, msg, v = current(n.diag_pub, 2)["actuator current"]
+        assert lv == 2 and v["level_now"] == "0" and "; now OK: " in msg, (lv, msg)
+        # the periodic publication: still ERROR (the one-sample alarm of this period), its episode
         n.on_period()
         lv, msg, v = current(n.diag_pub)["actuator current"]
         assert lv == 2 and v["level"] == "2" and v["level_now"] == "0"
         assert float(v["worst_onset"]) == (T0 + 40 * DT) / 1e9 and float(v["peak_statistic"]) == 10.0
         assert float(v["peak_estimate"]) == 10.0 and "ERROR since the last report" in msg
+        assert v["samples"] == "100"
         assert current(n.diag_pub)["position sensor"][0] == 0
         # the next period: back to OK
         n.on_period()
         assert current(n.diag_pub)["actuator current"][0] == 0
-        assert len(arrays(n.diag_pub)) == 4
+        assert len(arrays(n.diag_pub)) == 5
+
+
+def test_stale_is_a_level_of_the_throttle(ros_env, tmp_path):
+    """No estimate for stale_timeout: STALE at once on /diagnostics, held while none comes;
+    the first estimate after it is published at once (level_now OK), and the STALE stays
+    the published level until the window that held it is over."""
+    from rclpy.duration import Duration
+
+    with detector_node(tmp_path) as n:
+        n.on_timer()                                        # just started: not STALE yet
+        assert n.diag_pub.got == []
+        n.last_rx = n.get_clock().now() - Duration(seconds=10)
+        n.on_timer()
+        sts = current(n.diag_pub)
+        assert {k: v[0] for k, v in sts.items()} == {"actuator current": 3, "position sensor": 3}
+        assert "no estimate received yet" in sts["actuator current"][1]
+        assert math.isnan(float(sts["actuator current"][2]["estimate"]))
+        assert [lv for _, sts_ in arrays(n.pub) for _, lv, _, _ in sts_] == [3, 3]   # fdi/status too
+        n.on_period()
+        assert current(n.diag_pub)["actuator current"][0] == 3
+        k = len(n.diag_pub.got)
+        feed(n, 0, 1, f_a=0.0)                               # data again: at once
+        assert len(n.diag_pub.got) == k + 1
+        lv, msg, v = current(n.diag_pub)["actuator current"]
+        assert lv == 3 and v["level_now"] == "0" and "STALE since the last report" in msg
+        n.on_period()
+        assert current(n.diag_pub)["actuator current"][0] == 3
+        n.on_period()
+        assert current(n.diag_pub)["actuator current"][0] == 0
 
 
 def _set(n, name, value):

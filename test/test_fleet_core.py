@@ -5,8 +5,10 @@ actuator exactly the offline run of its own data (``fdi_ros.evaluation.runner.ru
 estimates, σ, NIS and every fault level bit for bit), for one and for three actuators on
 one stream, with the command from a JointState velocity by name and from a
 Float64MultiArray index; that a missing joint or a malformed message is an ERROR outcome
-with the reason (never an exception); the status throttle; parameter
-errors naming the parameter. Deterministic (fixed seeds), no ROS.
+with the reason (never an exception); that the per-sample status bytes are exactly the
+detector node's statuses (``encode_array`` of ``detector_status.status_fields``) and the
+/diagnostics statuses follow the throttle (a one-sample WARN at once and at the period, a
+drop at once); parameter errors naming the parameter. Deterministic (fixed seeds), no ROS.
 """
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ from fdi_ros.evaluation.runner import run
 from fdi_ros.fleet.jointmap import JointMap
 from fdi_ros.fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
 from fdi_ros.fleet.stream import FleetStream
-from fdi_ros.fleet.updater import StatusThrottle
+from fdi_ros.fleet.status import FleetStatuses
+from fdi_ros.status_throttle import StatusThrottle
 from fdi_ros.paramfile import bag_path
 
 ARM = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3", "gripper"]
@@ -191,31 +194,99 @@ def test_missing_joint_is_an_error_outcome_with_the_reason():
     assert b.level == ERROR and b.problem.startswith("no joint 'no_such_joint' in joint_states name")
 
 
-def test_throttle_publishes_a_one_sample_alarm_at_once_and_at_the_period():
+def _detector_node_bytes(fs, fleet, t_ns, outcomes):
+    """``fdi/status`` of one sample as the detector node writes each actuator's statuses
+    (``status_fields`` + ``to_tuple`` + ``encode_array``), named as the fleet names them."""
+    from fdi_ros.nodes.cdr import encode_array
+    from fdi_ros.nodes.detector_status import index_rules, status_fields, to_tuple
+
+    sts = []
+    for oc in outcomes:
+        u = fleet.units[oc.index]
+        if oc.statuses is None:
+            _, name, hw = fs.filters[oc.index]
+            sts.append((oc.level, name, oc.problem, hw, [("level", str(oc.level))]))
+            continue
+        node = SimpleNamespace(rules=index_rules(u.det), epoch_ns=u.epoch_ns, prefix="x",
+                               p={"hardware_id": u.spec.hardware_id})
+        for st in oc.statuses:
+            f = to_tuple(status_fields(node, st))
+            sts.append((f[0], fs.rows[oc.index][st.fault].name) + f[2:])
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return encode_array(sec, nsec, sts)
+
+
+def test_status_bytes_are_the_detector_nodes_statuses():
+    """Every sample's fdi/status bytes of three actuators (set1, set3 with its sensor ERROR
+    and alarm messages, set4) and of one that rejects every sample (a missing joint), byte
+    for byte the detector node's encoding of the same decisions."""
+    from fdi_ros.nodes.cdr import parse_array
+
+    datas = [_bag("set1"), _bag("set3"), _bag("set4")]
+    joints = [("shoulder_pan", "shoulder_lift", "shoulder_pan"), ("wrist_1", "elbow", "wrist_1"),
+              ("gripper", "wrist_3", "gripper")]
+    params = {"actuators": ["base", "wrist", "tool", "ghost"], "ghost.motor_joint": "elbow",
+              "ghost.servo_joint": "no_such_joint", "ghost.command.joint": "elbow",
+              "wrist.detector.position_sensor.rule": "cusum"}
+    for a, (m, sv, c) in zip(params["actuators"], joints):
+        params.update({f"{a}.motor_joint": m, f"{a}.servo_joint": sv, f"{a}.command.joint": c})
+    fleet = Fleet(specs_from_params(params))
+    fs = FleetStatuses("fleet", fleet, StatusThrottle(1.0))
+    meas, cmds = arm_stream(datas, joints)
+    stream = FleetStream(fleet)
+    n = levels = 0
+    for m, c in zip(meas, cmds):
+        for t_ns, outcomes in stream.command(c, 0.0) + stream.measurement(m, 0.0):
+            got, _ = fs.sample(t_ns, outcomes)
+            assert got == _detector_node_bytes(fs, fleet, t_ns, outcomes), n
+            n += 1
+            levels |= {s[0] for s in parse_array(got)[2]} == {0, 2}
+    assert n == len(meas) and levels          # OK and ERROR statuses among them
+    assert fs.sample(0, outcomes, encode=False)[0] is None
+
+
+def test_diagnostics_follow_the_throttle():
+    """A one-sample NaN measurement of one actuator: its filter status WARN at once, the
+    drop published at once with level_now OK, the WARN at the next periodic publication,
+    OK at the one after; the fault statuses carry the detector values and the episode."""
+    d = _bag("set4")
+    fleet = Fleet(specs_from_params({"actuators": ["a"]}))
     th = StatusThrottle(1.0)
-    st = lambda lv, msg: (lv, "fleet: a position sensor", msg, "a", [("level", str(lv))])
-    assert th.due(0.0) is False
-    assert th.offer("k", 0, 0.00, st(0, "ok"), 0.1) is False
-    assert th.offer("k", 2, 0.01, st(2, "fault"), 5.0) is True     # publish now
-    out = th.take("k")
-    assert out[0] == 2 and out[2] == "fault"
-    assert th.offer("k", 0, 0.02, st(0, "ok"), 0.2) is True        # back to OK: publish now
-    out = th.take("k")
-    assert out[0] == 0                                             # window: the OK sample only
-    for i in range(3, 50):
-        assert th.offer("k", 0, i / 100, st(0, "ok"), 0.3) is False
-    assert th.due(0.5) is False and th.due(1.0) is True
-    out = th.take("k")
-    vals = dict(out[4])
-    assert out[0] == 0 and vals["worst_samples"] == "47" and vals["level_now"] == "0"
-    # a sample ERROR between two periodic publications when the caller did not publish at once
-    th.offer("k", 2, 1.2, st(2, "fault"), 7.0)
-    th.offer("k", 0, 1.21, st(0, "ok"), 0.0)
-    out = th.take("k")
-    vals = dict(out[4])
-    assert out[0] == 2 and vals["level"] == "2" and vals["level_now"] == "0"
-    assert vals["worst_onset"] == repr(1.2) and vals["worst_peak"] == repr(7.0)
-    assert out[2] == "fault (now: ok)"
+    fs = FleetStatuses("fleet", fleet, th)
+    stream = FleetStream(fleet)
+    pubs = []
+    th.due(d.t0_ns / 1e9)
+    assert d.t[250] - d.t[0] > 2.0
+    for k in range(251):
+        t_ns = d.t0_ns + int(round(d.t[k] * 1e9))
+        s_m = math.nan if k == 60 else float(d.s_m[k])
+        m = js(t_ns, ["motor", "servo"], [math.nan, s_m], [float(d.n_m[k]), math.nan])
+        c = js(t_ns, ["motor"], [], [float(d.n_ref[k])])
+        for ts, outcomes in stream.command(c, 0.0) + stream.measurement(m, 0.0):
+            _, changed = fs.sample(ts, outcomes)
+            if changed:
+                pubs.append((k, "now", {st[1]: st for st in fs.diagnostics(changed)}))
+        if th.due(t_ns / 1e9):
+            pubs.append((k, "period", {st[1]: st for st in fs.diagnostics(th.keys())}))
+            th.roll()
+    flt = "fleet: a filter"
+    # the first sample: every status at once
+    assert pubs[0][0] == 0 and set(pubs[0][2]) == {flt, "fleet: a actuator current",
+                                                   "fleet: a position sensor"}
+    warn = [p for p in pubs if flt in p[2] and p[2][flt][0] == 1]
+    assert warn[0][0] == 60 and warn[0][1] == "now" and "servo" in warn[0][2][flt][2]
+    drop = warn[1]
+    v = dict(drop[2][flt][4])
+    assert drop[0] == 61 and drop[1] == "now" and v["level_now"] == "0" and v["level"] == "1"
+    assert "WARN since the last report" in drop[2][flt][2] and v["rejected"] == "1"
+    assert float(v["worst_onset"]) == (d.t0_ns + int(round(d.t[60] * 1e9))) / 1e9
+    periodic = [p for p in pubs if p[1] == "period"]
+    assert periodic[0][0] > 61 and periodic[0][2][flt][0] == 1
+    assert periodic[1][2][flt][0] == 0
+    st = periodic[1][2]["fleet: a position sensor"]
+    v = dict(st[4])
+    assert st[3] == "a" and v["rule"] and float(v["sigma"]) > 0
+    assert {"level_now", "worst_onset", "peak_statistic", "samples"} <= set(v)
 
 
 @pytest.mark.parametrize("params, needle", [

@@ -14,8 +14,9 @@ the single-actuator nodes run, so that one process watches a whole arm:
   (the same pairing as the single-actuator estimator and the offline reader);
 - :mod:`.monitor`: the actuator specifications (from flat ROS-style parameters) and the
   :class:`~.monitor.Fleet` that steps N filters and detectors per sample;
-- :mod:`.updater`: diagnostic_updater-style publication of statuses (a period, at once on a
-  level change, the worst level since the previous publication).
+- :mod:`.status`: the statuses' names, every sample's ``fdi/status`` bytes and the
+  ``/diagnostics`` statuses, published the diagnostic_updater way by
+  :class:`fdi_ros.status_throttle.StatusThrottle` (the detector node's rule).
 
 The node ``fdi_ros.nodes.fleet`` is a thin adapter around it (docs/FLEET.md).
 """

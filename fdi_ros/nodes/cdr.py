@@ -8,7 +8,9 @@ nodes can instead publish the serialised bytes (``Publisher.publish(bytes)`` rea
 subscribers unchanged) and subscribe raw. :func:`encode_array` writes exactly the
 ``DiagnosticArray`` the typed path would (same strings; checked against rclpy's
 deserialiser in ``test/test_rotor_cdr.py``), :func:`parse_array` reads one (``None`` if the
-bytes do not parse: the caller falls back to rclpy). ROS-free.
+bytes do not parse: the caller falls back to rclpy). :func:`cdr_string`,
+:func:`cdr_string_last`, :func:`array_head` and ``LEVEL_OCTETS`` are the pieces, for a
+writer that encodes constant parts once (``fdi_ros.fleet.status``). ROS-free.
 
 CDR layout (XCDR1, the encapsulation header ``00 01 00 00``; alignment relative to the
 payload): ``header.stamp`` (int32 sec, uint32 nanosec), ``header.frame_id`` (string),
@@ -31,8 +33,9 @@ _TAIL = (b"\x00\x00\x00\x00", b"\x00\x00\x00", b"\x00\x00", b"\x00")
 _KEY_CACHE: dict = {}
 
 
-def _key(s: str) -> bytes:
-    """CDR string of ``s`` padded to a multiple of 4 (it starts aligned), memoised."""
+def cdr_string(s: str) -> bytes:
+    """The CDR string of ``s`` (it starts 4-aligned) padded to a multiple of 4 so that the
+    next field is aligned too; memoised (the first 4096 distinct strings)."""
     b = _KEY_CACHE.get(s)
     if b is None:
         e = s.encode()
@@ -40,6 +43,21 @@ def _key(s: str) -> bytes:
         if len(_KEY_CACHE) < 4096:
             _KEY_CACHE[s] = b
     return b
+
+
+_key = cdr_string
+
+
+def cdr_string_last(s: str) -> bytes:
+    """The CDR string of ``s`` without padding (the last value of a status)."""
+    e = s.encode()
+    return _pack(len(e) + 1) + e + b"\x00"
+
+
+def array_head(sec: int, nanosec: int, count: int, frame_id: str = "") -> bytes:
+    """The bytes of a ``DiagnosticArray`` up to its first status: encapsulation, header,
+    the number of statuses (the statuses follow, each from its level octet)."""
+    return _HEAD + _STAMP.pack(sec, nanosec) + _key(frame_id) + _pack(count)
 
 
 def encode_array(sec: int, nanosec: int, statuses, frame_id: str = "") -> bytes:
@@ -69,6 +87,8 @@ def encode_array(sec: int, nanosec: int, statuses, frame_id: str = "") -> bytes:
 
 #: the level octet at offset ≡ r (mod 4) and the padding after it, by r and level
 _LEVEL = tuple(tuple(bytes((i,)) + b"\x00" * ((-(r + 1)) % 4) for i in range(256)) for r in range(4))
+#: public name: ``LEVEL_OCTETS[r][level]`` starts a status whose level octet is at offset ≡ r
+LEVEL_OCTETS = _LEVEL
 
 
 def parse_array(buf):

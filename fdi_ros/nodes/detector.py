@@ -19,10 +19,12 @@ detected / STALE:
   ``stale_timeout`` (node clock). For tools that want every sample (and the offline-equality
   tests).
 - ``/diagnostics`` as diagnostic_updater publishes: every ``diagnostics_period`` (node clock,
-  so sim time under ``use_sim_time``; stamps from the node clock) and at once when a
-  reported level rises or the decision state is reset. Each status carries the *worst* level
-  since the previous periodic report with that episode's onset and peak
-  (``_common.WorstLatch``), so an alarm of one sample is never lost to a 1 Hz reader.
+  so sim time under ``use_sim_time``; stamps from the node clock) and at once on every level
+  change (STALE included) or reset of the decision state. Each status carries the *worst*
+  level since the previous periodic publication with that episode's onset and peak
+  (:class:`fdi_ros.status_throttle.StatusThrottle`), so an alarm of one sample is never lost
+  to a 1 Hz reader; a drop is published at once with ``level_now`` and "now OK" in the
+  message.
 
 Rule settings (``<fault>.*``) and ``stale_timeout``/``stale_period`` can be changed at run
 time (``ros2 param set``): the new values are validated by the same code as at start-up
@@ -49,7 +51,8 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .. import params as _schema
-from ._common import (LocalCopies, WorstLatch, apply_sched, decode_estimate, decoded_estimate,
+from ..status_throttle import StatusThrottle
+from ._common import (LocalCopies, apply_sched, decode_estimate, decoded_estimate,
                       input_subscription, ns_stamp, reset_service, run_node, status_prefix,
                       warn_unapplied_sections)
 from .cdr import encode_array
@@ -58,8 +61,8 @@ from .detector_input import (FOREIGN_SILENCE, decode_raw, follows, foreign_text,
 from .detector_params import (DEFAULT_PRESET, NODE_PARAMS, PROG, ChangeRefused,  # noqa: F401
                               build_detector, declare_params, declare_rules, live_change,
                               rule_spec, summary, transplant)
-from .detector_status import (diagnostics_statuses, index_rules, stale_statuses, stale_text,
-                              status_fields, to_status, to_tuple)
+from .detector_status import (diagnostics_statuses, index_rules, offer_stale, stale_statuses,
+                              stale_text, status_fields, to_status, to_tuple)
 
 
 class Detector(Node):
@@ -89,7 +92,8 @@ class Detector(Node):
         self.foreign = self.resets = self.n = 0   # foreign: estimates of another timeline
         self.last_reset = self._event = ""        # _event: a reset for the next /diagnostics
         self._pending_diag = self.stale = False
-        self.latch, self.last = WorstLatch(), {}  # last: fault -> last FaultStatus
+        # throttle: the /diagnostics levels (worst of the window); last: fault -> FaultStatus
+        self.throttle, self.last = StatusThrottle(p["diagnostics_period"]), {}
         self.create_timer(min(p["stale_timeout"] / 10, 0.1), self.on_timer)
         self.create_timer(p["diagnostics_period"], self.on_period)   # node clock (sim time)
         reset_service(self, self.on_reset)
@@ -183,11 +187,12 @@ class Detector(Node):
         self.last_stamp, self.last_rx, self.epoch_ns = t_ns, self.get_clock().now(), epoch_ns
         self.n += 1
         out = self.det.step(t, est, nis)
-        rose, self.stale = self.stale, False
+        self.stale = False
+        changed, offer, ts = False, self.throttle.offer, t_ns / 1e9
         for s in out:
             self.last[s.fault] = s
-            rose |= self.latch.update(s.fault, s.level, t_ns / 1e9, s.statistic, s.estimate, s.message, s)
-        if rose or self._event:
+            changed |= offer(s.fault, s.level, ts, s.statistic, s.estimate, s.message)
+        if changed or self._event:
             self._pending_diag = True
         self._publish(t_ns, out)
 
@@ -209,7 +214,7 @@ class Detector(Node):
     # ------------------------------------------------------------ publishing
     def _publish(self, t_ns, out):
         """The statuses of one decision at stamp ``t_ns`` on ``status_topic`` (CDR bytes
-        written in Python with raw_cdr); /diagnostics at once when a level rose or a reset."""
+        written in Python with raw_cdr); /diagnostics at once on a level change or a reset."""
         if self.p["raw_cdr"]:
             sec, nsec = divmod(t_ns, 1_000_000_000)
             self.pub.publish(encode_array(sec, nsec, [to_tuple(status_fields(self, s)) for s in out]))
@@ -220,12 +225,12 @@ class Detector(Node):
 
     def publish_diagnostics(self, roll=False):
         """/diagnostics (diagnostic_updater style, node-clock stamp): the worst levels since
-        the previous periodic report; ``roll``: that report, the latch starts over."""
+        the previous periodic publication; ``roll``: that publication, the windows start over."""
         self._pending_diag = False
         event, self._event = self._event, ""
         sts = diagnostics_statuses(self, event)
         if roll:
-            self.latch.roll()
+            self.throttle.roll()
         if sts:
             self.diag_pub.publish(self._array(sts))
 
@@ -236,10 +241,7 @@ class Detector(Node):
         return arr
 
     def on_period(self):
-        if self.stale:
-            self._publish_stale(self.diag_pub, self._stale_text())
-        else:
-            self.publish_diagnostics(roll=True)
+        self.publish_diagnostics(roll=True)
 
     def _stale_text(self):
         return stale_text((self.get_clock().now() - self.last_rx).nanoseconds / 1e9, self.n)
@@ -256,9 +258,12 @@ class Detector(Node):
                 (now - self.last_stale_pub).nanoseconds / 1e9 < self.p["stale_period"]:
             return
         text = self._stale_text()
+        # every fault a STALE sample (node clock), every stale_period while no estimate comes
+        changed = offer_stale(self, now.nanoseconds / 1e9, text)
         if not self.stale:
             self.get_logger().warning(f"no estimate for {age:.2f} s: statuses STALE")
-            self._publish_stale(self.diag_pub, text, now)      # a level change: at once
+        if changed:
+            self.publish_diagnostics()                         # a level change: at once
         self.stale = True
         self.last_stale_pub = now
         self._publish_stale(self.pub, text, now)

@@ -6,11 +6,12 @@ OK / WARN / ERROR / STALE, with the numeric KeyValues ``estimate``, ``sigma``, `
 ``statistic_threshold``, ``level``, ``onset`` and the rule's own values (``status_fields``;
 ``to_status`` makes rclpy's message, ``to_tuple`` what ``nodes.cdr.encode_array`` writes).
 ``diagnostics_statuses`` is the diagnostic_updater-style /diagnostics report: per fault the
-*worst* level since the previous periodic report with that episode's onset and peak
-(``_common.WorstLatch``), the node's counters, and a reset event named in the message.
-``stale_statuses``: every fault STALE with the reason, while no estimate arrives. The
-functions read the node duck-typed (``prefix``, ``p``, ``epoch_ns``, ``rules``, ``last``,
-``latch``, counters), so they run on any object with those attributes.
+*worst* level since the previous periodic publication with that episode's onset and peak
+(``fdi_ros.status_throttle.StatusThrottle``), the node's counters, and a reset event named
+in the message. ``stale_statuses``: every fault STALE with the reason, while no estimate
+arrives (``offer_stale`` gives the throttle those STALE samples). The functions read the
+node duck-typed (``prefix``, ``p``, ``epoch_ns``, ``rules``, ``last``, ``throttle``,
+counters), so they run on any object with those attributes.
 """
 from __future__ import annotations
 
@@ -64,21 +65,43 @@ def to_tuple(fields) -> tuple:
 
 
 def diagnostics_statuses(node, event: str) -> list:
-    """The /diagnostics statuses: per fault decided on so far, the worst level since the
-    previous periodic report (``node.latch``), ``event`` (a reset) leading the message."""
+    """The /diagnostics statuses: per fault offered to ``node.throttle`` so far (decided on,
+    or STALE), the worst level since the previous periodic publication with its episode,
+    ``event`` (a reset) leading the message."""
     common = [("foreign_estimates", str(node.foreign)), ("resets", str(node.resets)),
               ("last_reset", node.last_reset), ("samples_total", str(node.n))]
     sts = []
-    for r in node.det.rules:
-        s = node.last.get(r.fault)
-        if node.stale or s is None:
+    th = node.throttle
+    for r in node.rules.values():
+        if r.fault not in th:
             continue
-        lv, msg, extra = node.latch.report(r.fault)
+        lv, msg, extra = th.report(r.fault)
+        s = node.last.get(r.fault) or placeholder(r, msg)
         _, name, _, hw, pairs = status_fields(node, s, lv)
         pairs = [(k, str(lv) if k == "level" else v) for k, v in pairs]
         pairs += extra + [("last_stamp", s.t + (node.epoch_ns or 0) / 1e9)] + common
         sts.append(to_status((lv, name, (event + "; " + msg) if event else msg, hw, pairs)))
     return sts
+
+
+def placeholder(rule, text: str):
+    """A STALE ``FaultStatus`` of ``rule`` before its first decision (values NaN)."""
+    from ..detection.detector import STALE, FaultStatus
+
+    return FaultStatus(rule.fault, rule.label, rule.param, STALE, False, math.nan, math.nan,
+                       math.nan, rule.h if getattr(rule, "rule", "") == "cusum" else rule.C,
+                       None, text, math.nan)
+
+
+def offer_stale(node, t: float, text: str) -> bool:
+    """A STALE sample (stamp ``t``, node clock; message ``text``) of every fault to
+    ``node.throttle``; True when a level changed (publish /diagnostics now)."""
+    from ..detection.detector import STALE
+
+    changed = False
+    for r in node.rules.values():
+        changed |= node.throttle.offer(r.fault, STALE, t, message=text)
+    return changed
 
 
 def stale_text(age: float, n: int) -> str:
@@ -89,13 +112,10 @@ def stale_text(age: float, n: int) -> str:
 def stale_statuses(node, text: str) -> list:
     """Every fault's status at level STALE with message ``text`` (its last decision's values,
     NaN before the first)."""
-    from ..detection.detector import STALE, FaultStatus
+    from ..detection.detector import STALE
 
     sts = []
     for r in node.det.rules:
-        s = node.last.get(r.fault) or FaultStatus(r.fault, r.label, r.param, STALE, False,
-                                                  math.nan, math.nan, math.nan,
-                                                  r.h if getattr(r, "rule", "") == "cusum" else r.C,
-                                                  None, text, math.nan)
+        s = node.last.get(r.fault) or placeholder(r, text)
         sts.append(to_status(status_fields(node, s, level=STALE, message=text)))
     return sts

@@ -11,14 +11,15 @@ the JointState on ``command_topic``; ``array``: ``.command.index`` in the
 keys of ``NODE_PARAMS``. Every measurement is parsed from its CDR bytes once
 (``adapters.parse_joint_state``), paired with its command (``fdi_ros.pairing``), and steps
 every actuator's filter and detector; per sample one ``DiagnosticArray`` on
-``status_topic`` (``fdi/status``, stamped with the measurement) carries every actuator's
-fault statuses (and a ``filter`` status for an actuator whose sample was rejected, with the
-reason). ``/diagnostics`` gets every status the diagnostic_updater way
-(:class:`fdi_ros.fleet.updater.StatusThrottle`): each ``diagnostics_period`` of the node
-clock and at once on a level change, with the worst level since the previous publication,
-stamped with the node clock; STALE when no measurement came for ``stale_timeout``. Status
-names ``"<node>: <actuator> <fault label>"`` and ``"<node>: <actuator> filter"``,
-``hardware_id`` per actuator.
+``status_topic`` (``fdi/status``, stamped with the measurement, written as CDR bytes by
+:class:`fdi_ros.fleet.status.FleetStatuses`) carries every actuator's fault statuses (and a
+``filter`` status for an actuator whose sample was rejected, with the reason).
+``/diagnostics`` gets every status the diagnostic_updater way
+(:class:`fdi_ros.status_throttle.StatusThrottle`, as the detector node): each
+``diagnostics_period`` of the node clock and at once on every level change, with the worst
+level since the previous periodic publication, stamped with the node clock; STALE when no
+measurement came for ``stale_timeout``. Status names ``"<node>: <actuator> <fault label>"``
+and ``"<node>: <actuator> filter"``, ``hardware_id`` per actuator.
 """
 from __future__ import annotations
 
@@ -36,9 +37,10 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..fleet.monitor import ERROR, OK, STALE, Fleet, FleetConfigError, specs_from_params
+from ..fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
+from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
-from ..fleet.updater import StatusThrottle
+from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
 from ._common import StartupError, all_params, run_node, status_prefix
 from .cdr import encode_array
@@ -83,56 +85,6 @@ def _check(p):
         raise StartupError(f"parameter 'executor': expected lean or single, got {p['executor']!r}")
 
 
-def _bound(rule, s):
-    """The alarm level on the estimate's own scale (as the detector node reports it)."""
-    if rule.rule == "load_baseline" and math.isfinite(s.bound):
-        return s.bound
-    return s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
-
-
-class Formatter:
-    """Status tuples (``nodes.cdr.encode_array``'s form) of the fleet's outcomes."""
-
-    def __init__(self, prefix, fleet):
-        self.fleet = fleet
-        self.names = []
-        for u in fleet.units:
-            rules = {}
-            for r in u.det.rules:
-                rules.setdefault(r.fault, r)
-            self.names.append(({f: (f"{prefix}: {u.spec.name} {r.label}", r) for f, r in rules.items()},
-                               f"{prefix}: {u.spec.name} filter", u.spec.hardware_id))
-        #: the filter status of an accepted sample (its counters are added when published)
-        self.ok = [(0, fname, "filtering", hw, [("level", "0")]) for _, fname, hw in self.names]
-
-    def fault(self, k, s):
-        names, _, hw = self.names[k]
-        name, rule = names[s.fault]
-        ep = self.fleet.units[k].epoch_ns or 0
-        onset = math.nan if s.onset is None else ep / 1e9 + s.onset
-        return (s.level, name, s.message, hw,
-                [("estimate", repr(s.estimate)), ("sigma", repr(s.sigma)),
-                 ("threshold", repr(float(_bound(rule, s)))), ("statistic", repr(s.statistic)),
-                 ("statistic_threshold", repr(s.threshold)), ("level", str(s.level)),
-                 ("onset", repr(onset)), ("param", s.param), ("rule", rule.rule)])
-
-    def filter(self, k, level, message):
-        _, name, hw = self.names[k]
-        return (level, name, message, hw, [("level", str(level))])
-
-
-def offer_stale(fmt, throttle, ts: float, text: str) -> list:
-    """Offer every status of every actuator as STALE (``text``) to ``throttle``; → their keys."""
-    keys = []
-    for k, (names, fname, hw) in enumerate(fmt.names):
-        for fault, (name, _r) in names.items():
-            throttle.offer((k, fault), STALE, ts, (STALE, name, text, hw, [("level", "3")]))
-            keys.append((k, fault))
-        throttle.offer((k, ""), STALE, ts, (STALE, fname, text, hw, [("level", "3")]))
-        keys.append((k, ""))
-    return keys
-
-
 class FleetNode(Node):
     def __init__(self, argv=None):
         super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
@@ -151,8 +103,8 @@ class FleetNode(Node):
             raise StartupError(str(e)) from None
         self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
                                   p["qos_depth"])
-        self.fmt = Formatter(status_prefix(self), self.fleet)
         self.throttle = StatusThrottle(p["diagnostics_period"])
+        self.statuses = FleetStatuses(status_prefix(self), self.fleet, self.throttle)
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         over = QoSOverridingOptions.with_default_policies()
@@ -221,46 +173,24 @@ class FleetNode(Node):
             notes.clear()
         if not samples:
             return
-        fmt, th = self.fmt, self.throttle
+        sample, pub = self.statuses.sample, self.p["publish_status"]
         now_pub = []
         for t_ns, outcomes in samples:
             self.n_samples += 1
-            sts = []
-            ts = t_ns / 1e9
+            buf, changed = sample(t_ns, outcomes, pub)
+            if pub:
+                self.status_pub.publish(buf)
+            if changed:
+                now_pub += changed
             for oc in outcomes:
-                k = oc.index
-                if oc.statuses is None:
-                    f = fmt.filter(k, oc.level, oc.problem)
-                    sts.append(f)
-                    if th.offer((k, ""), oc.level, ts, f):
-                        now_pub.append((k, ""))
-                    if oc.level >= ERROR:
-                        self._warn(f"rej{k}", f"{self.fleet.specs[k].name}: {oc.problem}")
-                    continue
-                if th.offer((k, ""), OK, ts, fmt.ok[k]):
-                    now_pub.append((k, ""))
-                for s in oc.statuses:
-                    f = fmt.fault(k, s)
-                    sts.append(f)
-                    if th.offer((k, s.fault), s.level, ts, f, s.statistic):
-                        now_pub.append((k, s.fault))
-            if self.p["publish_status"]:
-                sec, nsec = divmod(t_ns, 1_000_000_000)
-                self.status_pub.publish(encode_array(sec, nsec, sts))
+                if oc.statuses is None and oc.level >= ERROR:
+                    self._warn(f"rej{oc.index}", f"{self.fleet.specs[oc.index].name}: {oc.problem}")
         self.stale = False
         if now_pub:
-            self._publish_diag(now_pub)
+            self._publish_diag(dict.fromkeys(now_pub))
 
     def _publish_diag(self, keys):
-        sts = []
-        for key in keys:
-            st = self.throttle.take(key)
-            if st is None:
-                continue
-            if key[1] == "":                       # a filter status: the counters now
-                c = self.fleet.units[key[0]].counts
-                st = st[:4] + (st[4] + [(n, str(v)) for n, v in c.items()],)
-            sts.append(st)
+        sts = self.statuses.diagnostics(keys)
         if sts:
             now = self.get_clock().now().nanoseconds
             sec, nsec = divmod(now, 1_000_000_000)
@@ -268,6 +198,7 @@ class FleetNode(Node):
 
     def on_diag_timer(self):
         now = self.get_clock().now()
+        ts = now.nanoseconds / 1e9
         if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
             if not self.stale:
                 self.stale = True
@@ -275,11 +206,12 @@ class FleetNode(Node):
                         f"no measurement for {self.p['stale_timeout']:g} s")
                 if self.last_rx is not None:
                     self.get_logger().warning(f"{text}: statuses STALE")
-                self._publish_diag(offer_stale(self.fmt, self.throttle, now.nanoseconds / 1e9, text))
-                self.throttle.due(now.nanoseconds / 1e9)
-                return
-        if self.throttle.due(now.nanoseconds / 1e9):
+                changed = self.statuses.offer_stale(ts, text)
+                if changed:                    # a level change: at once
+                    self._publish_diag(changed)
+        if self.throttle.due(ts):
             self._publish_diag(self.throttle.keys())
+            self.throttle.roll()
 
 
 def _node_class():
