@@ -21,6 +21,11 @@ was ERROR for one 10 ms sample between two publications, or that was published E
   worst, ``level_now`` is the new level and the message says "ERROR since the last report,
   from t=… to … s: …; now OK: …". The published level follows at the next periodic
   publication after the window that held the ERROR.
+- **STALE** (no input for the node's ``stale_timeout``) is published at once when it begins
+  and is the worst level while it lasts, but it is not latched: the first sample after it
+  starts a new window, so the status shows the data's own level at once (an ERROR at
+  start-up is not hidden behind the STALE that preceded the first sample). STALE says
+  the input stopped; it is not a decision to be caught by a 1 Hz reader.
 
 :meth:`StatusThrottle.report` gives the level, message and the episode's values:
 ``level_now``, ``worst_onset`` (stamp at which the worst level began, also when that was
@@ -34,6 +39,7 @@ from __future__ import annotations
 import math
 
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+STALE = 3
 _NAN = math.nan
 _NINF = -math.inf
 
@@ -78,6 +84,8 @@ class StatusThrottle:
             s = self._s[key] = _Status(level, t)
             changed = True
         elif level != s.now:
+            if s.now == STALE:          # input again: the STALE is not carried into its window
+                s.worst, s.n = -1, 0
             s.now, s.since = level, t
             changed = True
         else:

@@ -115,6 +115,10 @@ def test_episode_values_and_a_level_held_across_periods():
     lv, msg, v = th.report("b")
     v = dict(v)
     assert lv == 3 and msg == "no data" and math.isnan(v["peak_statistic"]) and math.isnan(v["peak_time"])
+    # ... but not latched: the first sample after it shows its own level at once
+    assert th.offer("b", 2, 2.5, 4.0, 1.0, "alarm") is True
+    assert th.report("b")[0] == 2 and dict(th.report("b")[2])["worst_onset"] == 2.5
+    assert th.offer("b", 0, 2.6, 0.0, 0.0, "ok") is True and th.report("b")[0] == 2   # latched
     with pytest.raises(ValueError, match="diagnostics_period"):
         StatusThrottle(0.0)
 
@@ -236,8 +240,8 @@ def test_diagnostics_period_worst_level_and_stamps(ros_env, tmp_path):
 
 def test_stale_is_a_level_of_the_throttle(ros_env, tmp_path):
     """No estimate for stale_timeout: STALE at once on /diagnostics, held while none comes;
-    the first estimate after it is published at once (level_now OK), and the STALE stays
-    the published level until the window that held it is over."""
+    the first estimate after it is published at once with its own level (STALE is not
+    latched into the data's window), a one-sample alarm after it is latched as usual."""
     from rclpy.duration import Duration
 
     with detector_node(tmp_path) as n:
@@ -256,9 +260,13 @@ def test_stale_is_a_level_of_the_throttle(ros_env, tmp_path):
         feed(n, 0, 1, f_a=0.0)                               # data again: at once
         assert len(n.diag_pub.got) == k + 1
         lv, msg, v = current(n.diag_pub)["actuator current"]
-        assert lv == 3 and v["level_now"] == "0" and "STALE since the last report" in msg
+        assert lv == 0 and v["level_now"] == "0" and v["samples"] == "1" and "STALE" not in msg
+        feed(n, 1, 2, f_a=10.0)
+        feed(n, 2, 3, f_a=0.0)
+        lv, _, v = current(n.diag_pub)["actuator current"]
+        assert lv == 2 and v["level_now"] == "0"
         n.on_period()
-        assert current(n.diag_pub)["actuator current"][0] == 3
+        assert current(n.diag_pub)["actuator current"][0] == 2
         n.on_period()
         assert current(n.diag_pub)["actuator current"][0] == 0
 
