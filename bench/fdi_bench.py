@@ -9,8 +9,9 @@ baseline — the same models, Jacobians and discretisation driven by FilterPy's
 repeated, reported as min/median of ours/baseline; the baseline's estimates are checked
 against ours. The ROS pipeline (replay → estimator → detector as separate processes:
 lossless replay rate, latency, ten namespaced pairs, memory) lives in
-``bench/pipeline_bench.py``; the Monte-Carlo wall time runs ``fdi eval
---monte-carlo``. ``--json FILE`` writes every figure; ``--quick`` uses tiny sizes (the
+``bench/pipeline_bench.py``; ``fleet`` (the ``fleet`` node's CPU per actuator-sample at
+N = 1, 8, 32, 100 actuators, lossless, beside the single-actuator ``pair``) in
+``bench/fleet.py``; the Monte-Carlo wall time runs ``fdi eval --monte-carlo``. ``--json FILE`` writes every figure; ``--quick`` uses tiny sizes (the
 smoke test); ``--only NAME…`` selects benchmarks.
 
 Lives in the source tree's ``bench/``, not in the installed package: run it as
@@ -37,7 +38,7 @@ sys.path[:0] = [p for p in (os.path.dirname(os.path.abspath(__file__)),
 PROG = "fdi bench"
 ESTIMATORS = ("ekf_l", "ekf_nl", "rotor_ekf", "rotor_ukf")
 PIPELINE = ("pipeline_rate", "pipeline_latency", "pipeline_multi", "pipeline_memory")
-ALL = ESTIMATORS + PIPELINE + ("montecarlo",)
+ALL = ESTIMATORS + PIPELINE + ("fleet", "montecarlo")
 
 
 def _single_thread_env() -> bool:
@@ -387,6 +388,13 @@ def main(argv=None) -> int:
             import pipeline_bench as bench_pipeline
             r = bench_pipeline.run(name, a.quick)
             bench_pipeline.print_result(r)
+        elif name == "fleet":
+            import fleet as bench_fleet
+            r = bench_fleet.run(quick=a.quick)
+            bench_fleet.print_result(r)
+            if any(row["lost"] for row in r["rows"]):
+                rc = 1
+                print("fleet: samples lost (see the table)", file=sys.stderr)
         else:
             r = bench_montecarlo(a.quick)
             print(f"montecarlo  `{r['command']}` on {r['jobs']} cores: wall {r['wall_s']:.1f} s "
@@ -404,6 +412,9 @@ def main(argv=None) -> int:
     for key, src in (("ekf_l_stream_samples_per_s", "ekf_l"), ("ekf_nl_stream_samples_per_s", "ekf_nl")):
         if src in res and "stream_samples_per_s" in res[src]:
             out[key] = res[src]["stream_samples_per_s"]["median"]
+    if "fleet" in res:
+        out["fleet_cpu_ms_per_actuator_sample"] = res["fleet"]["cpu_ms_per_actuator_sample"]
+        out["pair_cpu_ms_per_sample"] = res["fleet"].get("pair_cpu_ms_per_sample")
     if "ekf_nl" in res:
         out["filterpy_ekf_nl_samples_per_s"] = res["ekf_nl"]["filterpy_samples_per_s"]["median"]
         out["ekf_nl_over_filterpy"] = res["ekf_nl"]["ours_over_filterpy"]["median"]

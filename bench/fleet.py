@@ -11,7 +11,8 @@ messaging) over the feed, divided by K·N, is the CPU per actuator-sample. ``--p
 measures the composed single-actuator ``pair`` (estimator + detector, one process) the same
 way (its estimates counted on ``fdi/estimate``), the "separate pairs" figure: N pairs cost
 N times it. Prints a table; ``--json`` writes the figures. Needs the ROS wheels; runs in its
-own ROS domain (``ROS_DOMAIN_ID`` from the environment, LOCALHOST discovery).
+own ROS domain (``ROS_DOMAIN_ID`` from the environment, LOCALHOST discovery). ``fdi bench
+--only fleet`` runs it (:func:`run`, with the pair) among the other figures.
 """
 from __future__ import annotations
 
@@ -163,6 +164,70 @@ def measure(kind: str, N: int, K: int, rate: float, window: int, tmp: Path) -> d
             "cpu_ms_per_actuator_sample": round(cpu / (K * N) * 1e3, 4)}
 
 
+def _claim_domain():
+    """A free ROS domain for this run (as the tests hold theirs), unless ROS_DOMAIN_ID is set;
+    → the lock file to keep open (None when the environment chose)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" in os.environ:
+        return None
+    import fcntl
+    for dom in range(1 + os.getpid() % 101, 1 + os.getpid() % 101 + 101):
+        dom = 1 + (dom - 1) % 101
+        lock = open(Path(tempfile.gettempdir()) / f"fdi_ros_domain_{dom}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        os.environ["ROS_DOMAIN_ID"] = str(dom)
+        return lock
+    return None
+
+
+def run(ns=(1, 8, 32, 100), samples: int = 0, rate: float = 1000.0, window: int = 100,
+        pair: bool = True, quick: bool = False) -> dict:
+    """The benchmark (see the module docstring): → {"rows": [one dict per node and N], …}.
+    ``samples`` per N (0: 20000/N, at least 300, at most 3000); ``quick``: N = 1 and 4, 200
+    samples (the smoke test; figures meaningless)."""
+    if quick:
+        ns, samples = (1, 4), samples or 200
+    lock = _claim_domain()
+    rows = []
+    try:
+        with tempfile.TemporaryDirectory() as td:
+            tmp = Path(td)
+            if pair:
+                rows.append(measure("pair", 1, samples or 1000, rate, window, tmp))
+                print(json.dumps(rows[-1]), flush=True)
+            for N in ns:
+                K = samples or int(min(3000, max(300, 20000 // N)))
+                rows.append(measure("fleet", N, K, rate, window, tmp))
+                print(json.dumps(rows[-1]), flush=True)
+    finally:
+        if lock is not None:
+            lock.close()
+    out = {"name": "fleet", "rate_cap_hz": rate, "window": window, "rows": rows,
+           "cpu_ms_per_actuator_sample": {str(r["N"]): r["cpu_ms_per_actuator_sample"]
+                                          for r in rows if r["kind"] == "fleet"}}
+    p = next((r for r in rows if r["kind"] == "pair"), None)
+    if p:
+        out["pair_cpu_ms_per_sample"] = p["cpu_ms_per_sample"]
+    return out
+
+
+def print_result(res: dict) -> None:
+    """The table: per node and N the samples, losses, rate, CPU per sample and per
+    actuator-sample, and the N-separate-pairs CPU per sample beside it."""
+    rows = res["rows"]
+    pair = next((r for r in rows if r["kind"] == "pair"), None)
+    print(f"\n{'node':<6} {'N':>4} {'samples':>7} {'lost':>4} {'rate Hz':>8} {'CPU ms/sample':>13} "
+          f"{'CPU ms/actuator-sample':>22} {'N pairs ms/sample':>17}")
+    for r in rows:
+        sep = f"{pair['cpu_ms_per_sample'] * r['N']:.3f}" if pair else "-"
+        print(f"{r['kind']:<6} {r['N']:>4} {r['K']:>7} {r['lost']:>4} {r['rate_hz']:>8.1f} "
+              f"{r['cpu_ms_per_sample']:>13.4f} {r['cpu_ms_per_actuator_sample']:>22.4f} {sep:>17}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[1, 8, 32, 100])
@@ -173,39 +238,10 @@ def main(argv=None) -> int:
     ap.add_argument("--pair", action="store_true", help="also the single-actuator pair")
     ap.add_argument("--json", default="")
     a = ap.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rows = []
-    lock = None
-    if "ROS_DOMAIN_ID" not in os.environ:      # a free domain, held as the tests hold theirs
-        import fcntl
-        for dom in range(1 + os.getpid() % 101, 1 + os.getpid() % 101 + 101):
-            dom = 1 + (dom - 1) % 101
-            lock = open(Path(tempfile.gettempdir()) / f"fdi_ros_domain_{dom}.lock", "w")
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                lock.close()
-                continue
-            os.environ["ROS_DOMAIN_ID"] = str(dom)
-            break
-    with tempfile.TemporaryDirectory() as td:
-        tmp = Path(td)
-        if a.pair:
-            rows.append(measure("pair", 1, a.samples or 1000, a.rate, a.window, tmp))
-            print(json.dumps(rows[-1]), flush=True)
-        for N in a.n:
-            K = a.samples or int(min(3000, max(300, 20000 // N)))
-            rows.append(measure("fleet", N, K, a.rate, a.window, tmp))
-            print(json.dumps(rows[-1]), flush=True)
-    pair = next((r for r in rows if r["kind"] == "pair"), None)
-    print(f"\n{'node':<6} {'N':>4} {'samples':>7} {'lost':>4} {'rate Hz':>8} {'CPU ms/sample':>13} "
-          f"{'CPU ms/actuator-sample':>22} {'N pairs ms/sample':>17}")
-    for r in rows:
-        sep = f"{pair['cpu_ms_per_sample'] * r['N']:.3f}" if pair else "-"
-        print(f"{r['kind']:<6} {r['N']:>4} {r['K']:>7} {r['lost']:>4} {r['rate_hz']:>8.1f} "
-              f"{r['cpu_ms_per_sample']:>13.4f} {r['cpu_ms_per_actuator_sample']:>22.4f} {sep:>17}")
+    res = run(a.n, a.samples, a.rate, a.window, a.pair)
+    print_result(res)
     if a.json:
-        Path(a.json).write_text(json.dumps(rows, indent=1))
+        Path(a.json).write_text(json.dumps(res["rows"], indent=1))
     return 0
 
 

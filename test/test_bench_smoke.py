@@ -3,8 +3,9 @@
 once on a tiny size (``--quick``) and write the JSON keys the issue names. No timing is
 asserted (the figures are meaningless at this size); the ROS pipeline benchmarks (lossless
 rate, latency, ten namespaced pairs, memory) run once in their quick mode when rclpy imports,
-and only their output's structure and the sample counts are checked. Without the bench
-directory the entry point says so in one line."""
+and only their output's structure and the sample counts are checked; so does the fleet
+benchmark (N = 1 and 4 actuators, 200 samples each, beside the pair: lossless, every row's
+CPU read). Without the bench directory the entry point says so in one line."""
 from __future__ import annotations
 
 import json
@@ -59,3 +60,18 @@ def test_bench_quick_pipeline(tmp_path, ros_env):
     assert mem["samples_diagnosed"] > 0
     for k in ("replay", "estimator", "detector"):
         assert mem["nodes"][k]["rss_mb_start"] > 0 and mem["nodes"][k]["rss_mb_end"] > 0
+
+
+def test_bench_quick_fleet(tmp_path, ros_env):
+    pytest.importorskip("numba")
+    pytest.importorskip("rclpy")
+    from fdi_ros.tools import bench
+    out = tmp_path / "f.json"
+    rc = bench.main(["--quick", "--only", "fleet", "--json", str(out)])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    rows = d["results"]["fleet"]["rows"]
+    assert [(r["kind"], r["N"]) for r in rows] == [("pair", 1), ("fleet", 1), ("fleet", 4)]
+    for r in rows:
+        assert r["lost"] == 0 and r["K"] == 200 and r["cpu_s"] > 0 and r["cpu_ms_per_actuator_sample"] > 0
+    assert set(d["fleet_cpu_ms_per_actuator_sample"]) == {"1", "4"} and d["pair_cpu_ms_per_sample"] > 0
