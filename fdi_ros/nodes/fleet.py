@@ -115,9 +115,6 @@ class FleetNode(Node):
             m = parse_joint_state(buf)
             return m if m is not None else deserialize_message(bytes(buf), JointState)
         self._js = js
-        self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
-                                                 self.on_measurement, qos, raw=True,
-                                                 qos_overriding_options=over)
         cs = self.fleet.commands
         self.cmd_sub = self.arr_sub = None
         if cs.uses_joint_state:
@@ -128,6 +125,12 @@ class FleetNode(Node):
             self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
                                                     self.on_array, qos,
                                                     qos_overriding_options=over)
+        # created after the command subscriptions: when a command and the measurement of
+        # the same stamp are both waiting, the lean executor takes the command first, so the
+        # filters step with their final command (no provisional step to correct)
+        self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
+                                                 self.on_measurement, qos, raw=True,
+                                                 qos_overriding_options=over)
         self.last_rx = None              # node clock of the latest measurement
         self.stale = False
         self.n_samples = 0
