@@ -9,7 +9,11 @@ Checked: every sample's status of each of the three equals the offline run of it
 the fourth is an ERROR ``filter`` status naming the missing joint (on the per-sample topic
 and on /diagnostics), the node keeps running, /diagnostics carries one status per actuator
 and fault with the actuator's hardware_id, and a bad parameter is a one-line error.
-All waits are on conditions with timeouts.
+All waits are on conditions with timeouts. In-process (the node's publishers replaced by
+recorders, its callbacks called with CDR messages): /diagnostics follows the throttle
+(STALE before the first measurement, then each status at once with its own level; a
+one-sample WARN at once, its drop at once, the WARN at the next periodic publication) and
+every parameter has a description and is read-only.
 """
 from __future__ import annotations
 
@@ -169,3 +173,87 @@ def test_fleet_bad_parameter_is_one_line(ros_env, tmp_path):
     err = p.stderr.strip().splitlines()
     assert err[-1].startswith("fleet: error: parameter 'a.command.type': expected one of"), p.stderr
     assert "Traceback" not in p.stderr
+
+
+class _Recorder:
+    def __init__(self):
+        self.got = []
+
+    def publish(self, m):
+        self.got.append(m)
+
+
+def _diag(rec, k=-1):
+    from fdi_ros.nodes.cdr import parse_array
+
+    _, _, sts = parse_array(rec.got[k])
+    return {name: (lv, msg, v) for lv, name, msg, _, v in sts}
+
+
+def test_fleet_node_in_process_diagnostics_and_read_only_parameters(ros_env, tmp_path):
+    import math
+
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    import fdi_ros.nodes.fleet as fl
+
+    try:
+        d = read_actuator_bag(bag_path("set4"))
+    except FileNotFoundError:
+        pytest.skip("shipped bags not present (run 'fdi make-bags')")
+    pfile = write_params_file(tmp_path / "f.yaml", {"fleet": {
+        "actuators": ["a"], "a.motor_joint": "m", "a.servo_joint": "s", "a.command.joint": "m",
+        "pairing_timeout": 1.0}})
+    args = ["--ros-args", "--params-file", str(pfile)]
+    rclpy.init(args=["fleet"] + args)
+    n = None
+    try:
+        n = fl._node_class()(args)
+        n.status_pub, n.diag_pub = _Recorder(), _Recorder()
+        # every parameter described and read-only: ros2 param set refuses it
+        for name in ("actuators", "a.motor_joint", "a.command.joint", "diagnostics_period"):
+            desc = n.describe_parameter(name)
+            assert desc.read_only and desc.description, name
+        assert "n_m" in n.describe_parameter("a.motor_joint").description
+        r = n.set_parameters([Parameter("a.servo_joint", value="elbow")])[0]
+        assert not r.successful and "read-only" in r.reason
+        n.on_diag_timer()                          # no measurement yet: STALE at once
+        assert {v[0] for v in _diag(n.diag_pub).values()} == {3}
+
+        def msg(k, names, pos, vel):
+            m = JointState()
+            t_ns = d.t0_ns + int(round(d.t[k] * 1e9))
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+            m.name, m.position, m.velocity = names, pos, vel
+            return serialize_message(m)
+        flt = "fleet: a filter"
+        marks = {}
+        for k in range(120):
+            s_m = math.nan if k == 60 else float(d.s_m[k])
+            before = len(n.diag_pub.got)
+            n.on_command(msg(k, ["m"], [], [float(d.n_ref[k])]))
+            n.on_measurement(msg(k, ["s", "m"], [s_m, math.nan], [math.nan, float(d.n_m[k])]))
+            if len(n.diag_pub.got) > before:
+                marks[k] = _diag(n.diag_pub)
+        assert len(n.status_pub.got) == 120
+        # the first sample: every status at once with its own level (STALE is not carried)
+        assert {v[0] for v in marks[0].values()} == {0} and len(marks[0]) == 3
+        lv, m60, _ = marks[60][flt]
+        assert lv == 1 and "position[s] is nan" in m60, m60
+        lv, m61, v = marks[61][flt]
+        assert lv == 1 and v["level_now"] == "0" and "WARN since the last report" in m61
+        assert v["rejected"] == "1" and v["processed"] == "61"
+        n.throttle.last_pub = -1e18                # the period is due: a periodic publication
+        n.on_diag_timer()
+        sts = _diag(n.diag_pub)
+        assert sts[flt][0] == 1 and len(sts) == 3
+        n.throttle.last_pub = -1e18
+        n.on_diag_timer()
+        assert _diag(n.diag_pub)[flt][0] == 0
+    finally:
+        if n is not None:
+            n.destroy_node()
+        rclpy.try_shutdown()

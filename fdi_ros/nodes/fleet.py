@@ -42,7 +42,7 @@ from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
 from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
-from ._common import StartupError, all_params, run_node, status_prefix
+from ._common import StartupError, all_params, descriptor, run_node, set_descriptor, status_prefix
 from .cdr import encode_array
 
 PROG = "fleet"
@@ -85,19 +85,56 @@ def _check(p):
         raise StartupError(f"parameter 'executor': expected lean or single, got {p['executor']!r}")
 
 
+#: what an actuator setting ``<actuator>.<key>`` is (its descriptor's description)
+ACTUATOR_TEXT = {
+    "motor_joint": "joint whose velocity is the motor speed n_m",
+    "servo_joint": "joint whose position is the servo position s_m",
+    "command.type": "where n_ref comes from: joint_state (a velocity by joint name) or array "
+                    "(an index in a Float64MultiArray)",
+    "command.joint": "joint whose velocity in the command JointState is n_ref",
+    "command.index": "index of n_ref in the Float64MultiArray",
+    "hardware_id": "hardware_id of the actuator's statuses",
+    "preset": "estimator parameter file (config/, e.g. ekf_nl)",
+    "detector_preset": "detector parameter file (config/, e.g. detector_ekf_nl)",
+}
+
+
+def describe(node, params: dict) -> None:
+    """Descriptors for the fleet's actuator parameters (declared from the overrides): a
+    description and read-only (the actuators are built once at start-up), so ``ros2 param
+    set`` refuses them instead of accepting a value that would not be used."""
+    for name in params:
+        head, _, rest = name.partition(".")
+        if name == "actuators":
+            text = "names of the monitored actuators"
+        elif not rest:
+            text = f"default {ACTUATOR_TEXT.get(name, name)} of every actuator"
+        elif rest.startswith("estimator."):
+            text = f"actuator {head}: estimator setting {rest[10:]} (docs/NODES.md, estimator)"
+        elif rest.startswith("detector."):
+            text = f"actuator {head}: detector setting {rest[9:]} (docs/NODES.md, detector)"
+        else:
+            text = f"actuator {head}: {ACTUATOR_TEXT.get(rest, rest)}"
+        set_descriptor(node, name, descriptor(None, text + " (start-up only)", read_only=True))
+
+
 class FleetNode(Node):
     def __init__(self, argv=None):
         super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
         p = {}
         for k, (default, desc) in NODE_PARAMS.items():
+            d = ParameterDescriptor(description=desc, read_only=True, dynamic_typing=True)
             if not self.has_parameter(k):
-                self.declare_parameter(k, default, ParameterDescriptor(
-                    description=desc, read_only=True, dynamic_typing=True))
+                self.declare_parameter(k, default, d)
+            else:                        # given as an override: declared already, describe it
+                set_descriptor(self, k, d)
             p[k] = self.get_parameter(k).value
         _check(p)
         self.p = p
         try:
-            specs = specs_from_params(all_params(self, exclude=NODE_PARAMS))
+            given = all_params(self, exclude=NODE_PARAMS)
+            describe(self, given)
+            specs = specs_from_params(given)
             self.fleet = Fleet(specs)
         except FleetConfigError as e:
             raise StartupError(str(e)) from None
