@@ -253,6 +253,25 @@ def test_fleet_node_in_process_diagnostics_and_read_only_parameters(ros_env, tmp
         n.throttle.last_pub = -1e18
         n.on_diag_timer()
         assert _diag(n.diag_pub)[flt][0] == 0
+        # a best-effort (SensorDataQoS) publisher of the joint states: "fleet: input" WARN,
+        # naming the override that fixes it
+        import time
+
+        from rclpy.qos import qos_profile_sensor_data
+
+        from fdi_ros.nodes._common import NodeMonitor
+        other = rclpy.create_node("driver")
+        other.create_publisher(JointState, "actuator/joint_states", qos_profile_sensor_data)
+        end = time.monotonic() + 20
+        while n.count_publishers("/actuator/joint_states") < 1 and time.monotonic() < end:
+            time.sleep(0.02)
+        probs = NodeMonitor.of(n).problems()
+        assert any(t == "actuator/joint_states" and "incompatible QoS" in r and "best_effort" in r
+                   for t, r in probs), probs
+        NodeMonitor.of(n).publish()
+        st = {x.name: x for x in n.diag_pub.got[-1].status}["fleet: input"]
+        assert st.level == b"\x01" and "qos_overrides./actuator/joint_states" in st.message
+        other.destroy_node()
     finally:
         if n is not None:
             n.destroy_node()

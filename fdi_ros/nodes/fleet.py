@@ -19,7 +19,12 @@ every actuator's filter and detector; per sample one ``DiagnosticArray`` on
 ``diagnostics_period`` of the node clock and at once on every level change, with the worst
 level since the previous periodic publication, stamped with the node clock; STALE when no
 measurement came for ``stale_timeout``. Status names ``"<node>: <actuator> <fault label>"``
-and ``"<node>: <actuator> filter"``, ``hardware_id`` per actuator.
+and ``"<node>: <actuator> filter"``, ``hardware_id`` per actuator. The inputs are
+subscribed by ``_common.input_subscription``, as the estimator's: their QoS is overridable
+(``qos_overrides./<topic>.subscription.reliability:=best_effort`` for a SensorDataQoS
+driver), and ``"<node>: input"`` turns WARN with the fix named while a publisher's QoS does
+not match or no message came for ``input_timeout``. Every parameter is read-only (the
+actuators are built once at start-up) and described.
 """
 from __future__ import annotations
 
@@ -32,7 +37,6 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -42,7 +46,8 @@ from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
 from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
-from ._common import StartupError, all_params, descriptor, run_node, set_descriptor, status_prefix
+from ._common import (StartupError, all_params, descriptor, input_subscription, run_node,
+                      set_descriptor, status_prefix)
 from .cdr import encode_array
 
 PROG = "fleet"
@@ -63,6 +68,7 @@ NODE_PARAMS = {
     "qos_depth": (1000, "queue depth of every subscription and publisher"),
     "publish_status": (True, "publish the per-sample status_topic"),
     "executor": ("lean", "lean (one rcl wait set) or single (rclpy's executor)"),
+    "hardware_id": ("fleet", "hardware_id of the node's own input status (each actuator has its own)"),
 }
 
 
@@ -81,6 +87,8 @@ def _check(p):
         raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
     if not isinstance(p["publish_status"], bool):
         raise StartupError(f"parameter 'publish_status': expected true or false, got {p['publish_status']!r}")
+    if not isinstance(p["hardware_id"], str):
+        raise StartupError(f"parameter 'hardware_id': expected a string, got {p['hardware_id']!r}")
     if p["executor"] not in ("lean", "single"):
         raise StartupError(f"parameter 'executor': expected lean or single, got {p['executor']!r}")
 
@@ -144,7 +152,6 @@ class FleetNode(Node):
         self.statuses = FleetStatuses(status_prefix(self), self.fleet, self.throttle)
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
-        over = QoSOverridingOptions.with_default_policies()
         self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
 
@@ -154,20 +161,19 @@ class FleetNode(Node):
         self._js = js
         cs = self.fleet.commands
         self.cmd_sub = self.arr_sub = None
+        # input_subscription: QoS overridable (qos_overrides./<topic>.subscription.*), an
+        # incompatible publisher or silence for input_timeout makes "<node>: input" WARN
         if cs.uses_joint_state:
-            self.cmd_sub = self.create_subscription(JointState, p["command_topic"],
-                                                    self.on_command, qos, raw=True,
-                                                    qos_overriding_options=over)
+            self.cmd_sub = input_subscription(self, JointState, p["command_topic"], self.on_command,
+                                              qos, raw=True)
         if cs.uses_array:
-            self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
-                                                    self.on_array, qos,
-                                                    qos_overriding_options=over)
+            self.arr_sub = input_subscription(self, Float64MultiArray, p["command_array_topic"],
+                                              self.on_array, qos)
         # created after the command subscriptions: when a command and the measurement of
         # the same stamp are both waiting, the lean executor takes the command first, so the
         # filters step with their final command (no provisional step to correct)
-        self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
-                                                 self.on_measurement, qos, raw=True,
-                                                 qos_overriding_options=over)
+        self.meas_sub = input_subscription(self, JointState, p["joint_states_topic"],
+                                           self.on_measurement, qos, raw=True)
         self.last_rx = None              # node clock of the latest measurement
         self.stale = False
         self.n_samples = 0
