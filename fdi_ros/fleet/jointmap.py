@@ -5,8 +5,9 @@ may change the order between messages. A :class:`JointMap` is built once for the
 monitor needs (``[(field, joint), …]``, e.g. the velocity of ``motor`` and the position of
 ``servo`` for each actuator) and resolves them against a message's ``name`` list; the
 resolution is cached per distinct name order (a few orders at most in practice), so the
-per-message cost is a dictionary look-up and one gather. :meth:`JointMap.extract` returns
-the wanted values and, for each, ``None`` or the reason it is not usable, in words:
+per-message cost is a dictionary look-up and one gather (of the wanted fields' arrays laid
+end to end, when every joint is there and the arrays are whole). :meth:`JointMap.extract`
+returns the wanted values and, for each, ``None`` or the reason it is not usable, in words:
 
 - a joint missing from ``name`` (``"no joint 'wrist_3' in joint_states name [...]"``),
 - a ``velocity``/``position`` array whose length does not match ``name`` (the JointState
@@ -71,7 +72,15 @@ class JointMap:
                 ix[k] = i
             idx[f] = ix
         self.resolutions += 1
-        return idx, why
+        # every joint there: where each wanted value is in the fields' arrays laid end to end
+        # (in self.fields order), for the one-gather path of extract
+        comb = None
+        if all(w is None for w in why):
+            n = len(names)
+            comb = np.empty(len(self.wanted), np.int64)
+            for fi, f in enumerate(self.fields):
+                comb[self._slots[f]] = fi * n + idx[f]
+        return idx, why, comb
 
     def extract(self, msg):
         """``(values, problems)``: a float array with one value per wanted (field, joint)
@@ -83,8 +92,20 @@ class JointMap:
             if len(self._cache) >= 64:
                 self._cache.clear()
             self._cache[names] = got
-        idx, why = got
+        idx, why, comb = got
         n = len(names)
+        if comb is not None:
+            # the usual message: every joint there, arrays of the right length, all finite
+            cat = []
+            for f in self.fields:
+                arr = getattr(msg, f)
+                if len(arr) != n:
+                    break
+                cat.extend(arr)
+            else:
+                out = np.array(cat, float)[comb]
+                if np.isfinite(out).all():
+                    return out, list(why)
         out = np.full(len(self.wanted), math.nan)
         problems = list(why)
         for f in self.fields:

@@ -261,6 +261,8 @@ class Fleet:
         self.jmap = JointMap(wanted)
         self.commands = CommandSet([s.command for s in self.specs])
         self.alpha = np.array([u.alpha for u in self.units])
+        from ..estimation.ekf import RejectedSample, TimeGap
+        self._errors = (RejectedSample, TimeGap)
 
     def reset(self, epoch_ns: int | None = None) -> None:
         """Every filter and detector restarts (a new timeline from ``epoch_ns``, a reset)."""
@@ -275,10 +277,11 @@ class Fleet:
         """(Y (N, 2) = [n_m, s_m/α] per actuator, NaN where unusable; reasons (N,): None or
         why the actuator's measurement is unusable)."""
         v, why = self.jmap.extract(msg)
-        Y = v.reshape(self.n, 2).copy()
-        Y[:, 1] = Y[:, 1] / self.alpha
-        reasons = [why[2 * k] or why[2 * k + 1] for k in range(self.n)]
-        return Y, reasons
+        Y = v.reshape(self.n, 2)             # extract's array is new: no copy needed
+        Y[:, 1] /= self.alpha
+        if not any(why):
+            return Y, [None] * self.n
+        return Y, [why[2 * k] or why[2 * k + 1] for k in range(self.n)]
 
     def step(self, t_ns: int, Y, ywhy, U, uwhy):
         """Step every actuator with its row of ``Y`` and its (provisional) command ``U[k]``
@@ -286,8 +289,7 @@ class Fleet:
         :class:`Outcome`. The command only matters from the next step on (the prediction
         over (t_{k-1}, t_k] uses the one stored at t_{k-1}); :meth:`finalize` replaces it
         once the command of t_k is final, so the filters end up exactly as offline."""
-        from ..estimation.ekf import RejectedSample, TimeGap
-
+        RejectedSample, TimeGap = self._errors
         out = []
         Ul = U.tolist()
         for k, a in enumerate(self.units):
