@@ -85,6 +85,7 @@ class CommandSet:
         self.jmap = JointMap([("velocity", self.sources[k].joint) for k in self.js_slots])
         n = len(self.sources)
         self.n = n
+        self._js_only = len(self.js_slots) == n      # every command from the JointState
         # the latest array received (held) and why each array slot is missing
         self._arr = np.full(len(self.arr_slots), math.nan)
         self._arr_why = ["no Float64MultiArray command received yet"] * len(self.arr_slots)
@@ -127,6 +128,8 @@ class CommandSet:
         """(U (N,), reasons (N,)) for one measurement: the paired JointState command's values
         (``js_values``; None: no JointState command at or before it) and the array command
         in force when the measurement arrived (``arrays``, a :meth:`snapshot`; None: now)."""
+        if self._js_only and js_values is not None:
+            return np.array(js_values, float), list(js_why)
         U = np.full(self.n, math.nan)
         why = [None] * self.n
         if len(self.js_slots):

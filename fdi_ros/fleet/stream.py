@@ -85,10 +85,9 @@ class FleetStream:
 
     # ------------------------------------------------------------------ events
     def _commands(self, item, u):
-        js = None if u is None or u is _ARRAY_ONLY else (np.array(u[0]), u[1])
-        if js is None:
+        if u is None or u is _ARRAY_ONLY:
             return self.fleet.commands.assemble(None, None, item[2])
-        return self.fleet.commands.assemble(js[0], js[1], item[2])
+        return self.fleet.commands.assemble(u[0], u[1], item[2])
 
     def _apply(self, events):
         out = []

@@ -174,7 +174,9 @@ class FleetNode(Node):
         # filters step with their final command (no provisional step to correct)
         self.meas_sub = input_subscription(self, JointState, p["joint_states_topic"],
                                            self.on_measurement, qos, raw=True)
-        self.last_rx = None              # node clock of the latest measurement
+        # node clock of the latest measurement, read at most every _rx_every s (steady clock)
+        self.last_rx, self._rx_mono = None, -math.inf
+        self._rx_every = min(0.01, p["stale_timeout"] / 10)
         self.stale = False
         self.n_samples = 0
         self._warned = {}
@@ -198,8 +200,10 @@ class FleetNode(Node):
 
     # ------------------------------------------------------------ input
     def on_measurement(self, buf):
-        self.last_rx = self.get_clock().now()
-        self._handle(self.stream.measurement(self._js(buf), time.monotonic()))
+        now = time.monotonic()
+        if now - self._rx_mono >= self._rx_every:   # the node clock's now() is costly
+            self.last_rx, self._rx_mono = self.get_clock().now(), now
+        self._handle(self.stream.measurement(self._js(buf), now))
 
     def on_command(self, buf):
         self._handle(self.stream.command(self._js(buf), time.monotonic()))
