@@ -12,8 +12,9 @@ and fault with the actuator's hardware_id, and a bad parameter is a one-line err
 All waits are on conditions with timeouts. In-process (the node's publishers replaced by
 recorders, its callbacks called with CDR messages): /diagnostics follows the throttle
 (STALE before the first measurement, then each status at once with its own level; a
-one-sample WARN at once, its drop at once, the WARN at the next periodic publication) and
-every parameter has a description and is read-only.
+one-sample WARN at once, its drop at once, the WARN at the next periodic publication),
+every parameter has a description and is read-only, a best-effort publisher makes
+``"fleet: input"`` WARN, and ``~/reset`` restarts the filters and is shown on /diagnostics.
 """
 from __future__ import annotations
 
@@ -272,6 +273,17 @@ def test_fleet_node_in_process_diagnostics_and_read_only_parameters(ros_env, tmp
         st = {x.name: x for x in n.diag_pub.got[-1].status}["fleet: input"]
         assert st.level == b"\x01" and "qos_overrides./actuator/joint_states" in st.message
         other.destroy_node()
+        # ~/reset: every filter restarts at the next measurement; the call is an event
+        from std_srvs.srv import Trigger
+        srv = next(x for x in n.services if x.srv_name.endswith("/reset"))
+        resp = srv.callback(Trigger.Request(), Trigger.Response())
+        assert resp.success and "restarts at the next measurement" in resp.message
+        st = {x.name: x for x in n.diag_pub.got[-1].status}["fleet: reset"]
+        assert st.level == b"\x00" and "reset by a ~/reset call" in st.message
+        n.on_command(msg(120, ["m"], [], [float(d.n_ref[120])]))
+        n.on_measurement(msg(120, ["s", "m"], [float(d.s_m[120]), math.nan], [math.nan, float(d.n_m[120])]))
+        assert n.fleet.units[0].epoch_ns == d.t0_ns + int(round(d.t[120] * 1e9))   # a new filter run
+        assert n.fleet.units[0].ekf.steps == 1
     finally:
         if n is not None:
             n.destroy_node()

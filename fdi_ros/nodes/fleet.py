@@ -23,8 +23,10 @@ and ``"<node>: <actuator> filter"``, ``hardware_id`` per actuator. The inputs ar
 subscribed by ``_common.input_subscription``, as the estimator's: their QoS is overridable
 (``qos_overrides./<topic>.subscription.reliability:=best_effort`` for a SensorDataQoS
 driver), and ``"<node>: input"`` turns WARN with the fix named while a publisher's QoS does
-not match or no message came for ``input_timeout``. Every parameter is read-only (the
-actuators are built once at start-up) and described.
+not match or no message came for ``input_timeout``. ``~/reset`` (``std_srvs/Trigger``,
+behind ``allow_reset``) restarts every filter and detector at the next measurement; every
+call is logged and shown on /diagnostics (``"<node>: reset"``). Every parameter is
+read-only (the actuators are built once at start-up) and described.
 """
 from __future__ import annotations
 
@@ -46,8 +48,8 @@ from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
 from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
-from ._common import (StartupError, all_params, descriptor, input_subscription, run_node,
-                      set_descriptor, status_prefix)
+from ._common import (StartupError, all_params, descriptor, input_subscription, reset_service,
+                      run_node, set_descriptor, status_prefix)
 from .cdr import encode_array
 
 PROG = "fleet"
@@ -183,6 +185,7 @@ class FleetNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
         self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
+        reset_service(self, self.on_reset)
         self.executor_kind = p["executor"]
         self.get_logger().info(
             f"{self.fleet.n} actuator(s) "
@@ -210,6 +213,15 @@ class FleetNode(Node):
 
     def on_array(self, msg):
         self.stream.array(msg.data)
+
+    def on_reset(self, request, response):
+        """``~/reset`` (behind ``allow_reset``; logged and shown on /diagnostics by
+        ``reset_service``): every filter and detector restarts at the next measurement."""
+        self.stream.reset("service")
+        response.success = True
+        response.message = (f"every filter and detector of the {self.fleet.n} actuator(s) "
+                            f"restarts at the next measurement")
+        return response
 
     def on_pairing_timer(self):
         self._handle(self.stream.tick(time.monotonic()))
