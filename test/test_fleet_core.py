@@ -245,6 +245,31 @@ def test_status_bytes_are_the_detector_nodes_statuses():
     assert fs.sample(0, outcomes, encode=False)[0] is None
 
 
+def test_status_bytes_with_rule_values_and_a_rejected_sample():
+    """A status with the rule's own values (the ambiguity candidates: the generic path) before
+    a plain one and a rejected actuator's filter status: still the detector node's bytes."""
+    import dataclasses
+
+    from fdi_ros.detection.detector import FaultStatus
+    from fdi_ros.fleet.monitor import Outcome
+    from fdi_ros.nodes.cdr import parse_array
+
+    fleet = Fleet(specs_from_params({"actuators": ["a", "b"]}))
+    fs = FleetStatuses("fleet", fleet, StatusThrottle(1.0))
+    fleet.units[0].epoch_ns = 10**9
+    r = fleet.units[0].det.rules[0]
+    s1 = FaultStatus(r.fault, r.label, r.param, 1, True, -0.5, 0.1, 5.0, 3.0, 0.25, "ambiguous",
+                     1.0, False, 0.3, {"candidate_f_a": -0.5, "candidate_Q_l": 0.25})
+    s2 = dataclasses.replace(s1, values={}, message="plain", onset=None, level=0)
+    outcomes = [Outcome(0, 1.0, [s1, s2], None), Outcome(1, math.nan, None, None, "no joint 'x'", 2)]
+    got, changed = fs.sample(2 * 10**9 + 5, outcomes)
+    assert got == _detector_node_bytes(fs, fleet, 2 * 10**9 + 5, outcomes)
+    sts = parse_array(got)[2]
+    assert sts[0][4]["candidate_Q_l"] == "0.25" and sts[0][4]["onset"] == "1.25"
+    assert sts[2][0] == 2 and sts[2][2] == "no joint 'x'"
+    assert set(changed) == {(0, r.fault), (0, ""), (1, "")}
+
+
 def test_diagnostics_follow_the_throttle():
     """A one-sample NaN measurement of one actuator: its filter status WARN at once, the
     drop published at once with level_now OK, the WARN at the next periodic publication,
