@@ -11,14 +11,22 @@ the JointState on ``command_topic``; ``array``: ``.command.index`` in the
 keys of ``NODE_PARAMS``. Every measurement is parsed from its CDR bytes once
 (``adapters.parse_joint_state``), paired with its command (``fdi_ros.pairing``), and steps
 every actuator's filter and detector; per sample one ``DiagnosticArray`` on
-``status_topic`` (``fdi/status``, stamped with the measurement) carries every actuator's
-fault statuses (and a ``filter`` status for an actuator whose sample was rejected, with the
-reason). ``/diagnostics`` gets every status the diagnostic_updater way
-(:class:`fdi_ros.fleet.updater.StatusThrottle`): each ``diagnostics_period`` of the node
-clock and at once on a level change, with the worst level since the previous publication,
-stamped with the node clock; STALE when no measurement came for ``stale_timeout``. Status
-names ``"<node>: <actuator> <fault label>"`` and ``"<node>: <actuator> filter"``,
-``hardware_id`` per actuator.
+``status_topic`` (``fdi/status``, stamped with the measurement, written as CDR bytes by
+:class:`fdi_ros.fleet.status.FleetStatuses`) carries every actuator's fault statuses (and a
+``filter`` status for an actuator whose sample was rejected, with the reason).
+``/diagnostics`` gets every status the diagnostic_updater way
+(:class:`fdi_ros.status_throttle.StatusThrottle`, as the detector node): each
+``diagnostics_period`` of the node clock and at once on every level change, with the worst
+level since the previous periodic publication, stamped with the node clock; STALE when no
+measurement came for ``stale_timeout``. Status names ``"<node>: <actuator> <fault label>"``
+and ``"<node>: <actuator> filter"``, ``hardware_id`` per actuator. The inputs are
+subscribed by ``_common.input_subscription``, as the estimator's: their QoS is overridable
+(``qos_overrides./<topic>.subscription.reliability:=best_effort`` for a SensorDataQoS
+driver), and ``"<node>: input"`` turns WARN with the fix named while a publisher's QoS does
+not match or no message came for ``input_timeout``. ``~/reset`` (``std_srvs/Trigger``,
+behind ``allow_reset``) restarts every filter and detector at the next measurement; every
+call is logged and shown on /diagnostics (``"<node>: reset"``). Every parameter is
+read-only (the actuators are built once at start-up) and described.
 """
 from __future__ import annotations
 
@@ -31,16 +39,17 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..fleet.monitor import ERROR, OK, STALE, Fleet, FleetConfigError, specs_from_params
+from ..fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
+from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
-from ..fleet.updater import StatusThrottle
+from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
-from ._common import StartupError, all_params, run_node, status_prefix
+from ._common import (StartupError, all_params, descriptor, input_subscription, reset_service,
+                      run_node, set_descriptor, status_prefix)
 from .cdr import encode_array
 
 PROG = "fleet"
@@ -61,6 +70,7 @@ NODE_PARAMS = {
     "qos_depth": (1000, "queue depth of every subscription and publisher"),
     "publish_status": (True, "publish the per-sample status_topic"),
     "executor": ("lean", "lean (one rcl wait set) or single (rclpy's executor)"),
+    "hardware_id": ("fleet", "hardware_id of the node's own input status (each actuator has its own)"),
 }
 
 
@@ -79,58 +89,43 @@ def _check(p):
         raise StartupError(f"parameter 'qos_depth': expected an integer >= 1, got {v!r}")
     if not isinstance(p["publish_status"], bool):
         raise StartupError(f"parameter 'publish_status': expected true or false, got {p['publish_status']!r}")
+    if not isinstance(p["hardware_id"], str):
+        raise StartupError(f"parameter 'hardware_id': expected a string, got {p['hardware_id']!r}")
     if p["executor"] not in ("lean", "single"):
         raise StartupError(f"parameter 'executor': expected lean or single, got {p['executor']!r}")
 
 
-def _bound(rule, s):
-    """The alarm level on the estimate's own scale (as the detector node reports it)."""
-    if rule.rule == "load_baseline" and math.isfinite(s.bound):
-        return s.bound
-    return s.threshold * s.sigma if rule.rule in ("threshold", "rebase", "vector") else s.threshold
+#: what an actuator setting ``<actuator>.<key>`` is (its descriptor's description)
+ACTUATOR_TEXT = {
+    "motor_joint": "joint whose velocity is the motor speed n_m",
+    "servo_joint": "joint whose position is the servo position s_m",
+    "command.type": "where n_ref comes from: joint_state (a velocity by joint name) or array "
+                    "(an index in a Float64MultiArray)",
+    "command.joint": "joint whose velocity in the command JointState is n_ref",
+    "command.index": "index of n_ref in the Float64MultiArray",
+    "hardware_id": "hardware_id of the actuator's statuses",
+    "preset": "estimator parameter file (config/, e.g. ekf_nl)",
+    "detector_preset": "detector parameter file (config/, e.g. detector_ekf_nl)",
+}
 
 
-class Formatter:
-    """Status tuples (``nodes.cdr.encode_array``'s form) of the fleet's outcomes."""
-
-    def __init__(self, prefix, fleet):
-        self.fleet = fleet
-        self.names = []
-        for u in fleet.units:
-            rules = {}
-            for r in u.det.rules:
-                rules.setdefault(r.fault, r)
-            self.names.append(({f: (f"{prefix}: {u.spec.name} {r.label}", r) for f, r in rules.items()},
-                               f"{prefix}: {u.spec.name} filter", u.spec.hardware_id))
-        #: the filter status of an accepted sample (its counters are added when published)
-        self.ok = [(0, fname, "filtering", hw, [("level", "0")]) for _, fname, hw in self.names]
-
-    def fault(self, k, s):
-        names, _, hw = self.names[k]
-        name, rule = names[s.fault]
-        ep = self.fleet.units[k].epoch_ns or 0
-        onset = math.nan if s.onset is None else ep / 1e9 + s.onset
-        return (s.level, name, s.message, hw,
-                [("estimate", repr(s.estimate)), ("sigma", repr(s.sigma)),
-                 ("threshold", repr(float(_bound(rule, s)))), ("statistic", repr(s.statistic)),
-                 ("statistic_threshold", repr(s.threshold)), ("level", str(s.level)),
-                 ("onset", repr(onset)), ("param", s.param), ("rule", rule.rule)])
-
-    def filter(self, k, level, message):
-        _, name, hw = self.names[k]
-        return (level, name, message, hw, [("level", str(level))])
-
-
-def offer_stale(fmt, throttle, ts: float, text: str) -> list:
-    """Offer every status of every actuator as STALE (``text``) to ``throttle``; → their keys."""
-    keys = []
-    for k, (names, fname, hw) in enumerate(fmt.names):
-        for fault, (name, _r) in names.items():
-            throttle.offer((k, fault), STALE, ts, (STALE, name, text, hw, [("level", "3")]))
-            keys.append((k, fault))
-        throttle.offer((k, ""), STALE, ts, (STALE, fname, text, hw, [("level", "3")]))
-        keys.append((k, ""))
-    return keys
+def describe(node, params: dict) -> None:
+    """Descriptors for the fleet's actuator parameters (declared from the overrides): a
+    description and read-only (the actuators are built once at start-up), so ``ros2 param
+    set`` refuses them instead of accepting a value that would not be used."""
+    for name in params:
+        head, _, rest = name.partition(".")
+        if name == "actuators":
+            text = "names of the monitored actuators"
+        elif not rest:
+            text = f"default {ACTUATOR_TEXT.get(name, name)} of every actuator"
+        elif rest.startswith("estimator."):
+            text = f"actuator {head}: estimator setting {rest[10:]} (docs/NODES.md, estimator)"
+        elif rest.startswith("detector."):
+            text = f"actuator {head}: detector setting {rest[9:]} (docs/NODES.md, detector)"
+        else:
+            text = f"actuator {head}: {ACTUATOR_TEXT.get(rest, rest)}"
+        set_descriptor(node, name, descriptor(None, text + " (start-up only)", read_only=True))
 
 
 class FleetNode(Node):
@@ -138,24 +133,27 @@ class FleetNode(Node):
         super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
         p = {}
         for k, (default, desc) in NODE_PARAMS.items():
+            d = ParameterDescriptor(description=desc, read_only=True, dynamic_typing=True)
             if not self.has_parameter(k):
-                self.declare_parameter(k, default, ParameterDescriptor(
-                    description=desc, read_only=True, dynamic_typing=True))
+                self.declare_parameter(k, default, d)
+            else:                        # given as an override: declared already, describe it
+                set_descriptor(self, k, d)
             p[k] = self.get_parameter(k).value
         _check(p)
         self.p = p
         try:
-            specs = specs_from_params(all_params(self, exclude=NODE_PARAMS))
+            given = all_params(self, exclude=NODE_PARAMS)
+            describe(self, given)
+            specs = specs_from_params(given)
             self.fleet = Fleet(specs)
         except FleetConfigError as e:
             raise StartupError(str(e)) from None
         self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
                                   p["qos_depth"])
-        self.fmt = Formatter(status_prefix(self), self.fleet)
         self.throttle = StatusThrottle(p["diagnostics_period"])
+        self.statuses = FleetStatuses(status_prefix(self), self.fleet, self.throttle)
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
-        over = QoSOverridingOptions.with_default_policies()
         self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], qos)
 
@@ -163,26 +161,31 @@ class FleetNode(Node):
             m = parse_joint_state(buf)
             return m if m is not None else deserialize_message(bytes(buf), JointState)
         self._js = js
-        self.meas_sub = self.create_subscription(JointState, p["joint_states_topic"],
-                                                 self.on_measurement, qos, raw=True,
-                                                 qos_overriding_options=over)
         cs = self.fleet.commands
         self.cmd_sub = self.arr_sub = None
+        # input_subscription: QoS overridable (qos_overrides./<topic>.subscription.*), an
+        # incompatible publisher or silence for input_timeout makes "<node>: input" WARN
         if cs.uses_joint_state:
-            self.cmd_sub = self.create_subscription(JointState, p["command_topic"],
-                                                    self.on_command, qos, raw=True,
-                                                    qos_overriding_options=over)
+            self.cmd_sub = input_subscription(self, JointState, p["command_topic"], self.on_command,
+                                              qos, raw=True)
         if cs.uses_array:
-            self.arr_sub = self.create_subscription(Float64MultiArray, p["command_array_topic"],
-                                                    self.on_array, qos,
-                                                    qos_overriding_options=over)
-        self.last_rx = None              # node clock of the latest measurement
+            self.arr_sub = input_subscription(self, Float64MultiArray, p["command_array_topic"],
+                                              self.on_array, qos)
+        # created after the command subscriptions: when a command and the measurement of
+        # the same stamp are both waiting, the lean executor takes the command first, so the
+        # filters step with their final command (no provisional step to correct)
+        self.meas_sub = input_subscription(self, JointState, p["joint_states_topic"],
+                                           self.on_measurement, qos, raw=True)
+        # node clock of the latest measurement, read at most every _rx_every s (steady clock)
+        self.last_rx, self._rx_mono = None, -math.inf
+        self._rx_every = min(0.01, p["stale_timeout"] / 10)
         self.stale = False
         self.n_samples = 0
         self._warned = {}
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
         self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
+        reset_service(self, self.on_reset)
         self.executor_kind = p["executor"]
         self.get_logger().info(
             f"{self.fleet.n} actuator(s) "
@@ -200,14 +203,25 @@ class FleetNode(Node):
 
     # ------------------------------------------------------------ input
     def on_measurement(self, buf):
-        self.last_rx = self.get_clock().now()
-        self._handle(self.stream.measurement(self._js(buf), time.monotonic()))
+        now = time.monotonic()
+        if now - self._rx_mono >= self._rx_every:   # the node clock's now() is costly
+            self.last_rx, self._rx_mono = self.get_clock().now(), now
+        self._handle(self.stream.measurement(self._js(buf), now))
 
     def on_command(self, buf):
         self._handle(self.stream.command(self._js(buf), time.monotonic()))
 
     def on_array(self, msg):
         self.stream.array(msg.data)
+
+    def on_reset(self, request, response):
+        """``~/reset`` (behind ``allow_reset``; logged and shown on /diagnostics by
+        ``reset_service``): every filter and detector restarts at the next measurement."""
+        self.stream.reset("service")
+        response.success = True
+        response.message = (f"every filter and detector of the {self.fleet.n} actuator(s) "
+                            f"restarts at the next measurement")
+        return response
 
     def on_pairing_timer(self):
         self._handle(self.stream.tick(time.monotonic()))
@@ -221,46 +235,24 @@ class FleetNode(Node):
             notes.clear()
         if not samples:
             return
-        fmt, th = self.fmt, self.throttle
+        sample, pub = self.statuses.sample, self.p["publish_status"]
         now_pub = []
         for t_ns, outcomes in samples:
             self.n_samples += 1
-            sts = []
-            ts = t_ns / 1e9
+            buf, changed = sample(t_ns, outcomes, pub)
+            if pub:
+                self.status_pub.publish(buf)
+            if changed:
+                now_pub += changed
             for oc in outcomes:
-                k = oc.index
-                if oc.statuses is None:
-                    f = fmt.filter(k, oc.level, oc.problem)
-                    sts.append(f)
-                    if th.offer((k, ""), oc.level, ts, f):
-                        now_pub.append((k, ""))
-                    if oc.level >= ERROR:
-                        self._warn(f"rej{k}", f"{self.fleet.specs[k].name}: {oc.problem}")
-                    continue
-                if th.offer((k, ""), OK, ts, fmt.ok[k]):
-                    now_pub.append((k, ""))
-                for s in oc.statuses:
-                    f = fmt.fault(k, s)
-                    sts.append(f)
-                    if th.offer((k, s.fault), s.level, ts, f, s.statistic):
-                        now_pub.append((k, s.fault))
-            if self.p["publish_status"]:
-                sec, nsec = divmod(t_ns, 1_000_000_000)
-                self.status_pub.publish(encode_array(sec, nsec, sts))
+                if oc.statuses is None and oc.level >= ERROR:
+                    self._warn(f"rej{oc.index}", f"{self.fleet.specs[oc.index].name}: {oc.problem}")
         self.stale = False
         if now_pub:
-            self._publish_diag(now_pub)
+            self._publish_diag(dict.fromkeys(now_pub))
 
     def _publish_diag(self, keys):
-        sts = []
-        for key in keys:
-            st = self.throttle.take(key)
-            if st is None:
-                continue
-            if key[1] == "":                       # a filter status: the counters now
-                c = self.fleet.units[key[0]].counts
-                st = st[:4] + (st[4] + [(n, str(v)) for n, v in c.items()],)
-            sts.append(st)
+        sts = self.statuses.diagnostics(keys)
         if sts:
             now = self.get_clock().now().nanoseconds
             sec, nsec = divmod(now, 1_000_000_000)
@@ -268,6 +260,7 @@ class FleetNode(Node):
 
     def on_diag_timer(self):
         now = self.get_clock().now()
+        ts = now.nanoseconds / 1e9
         if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
             if not self.stale:
                 self.stale = True
@@ -275,11 +268,12 @@ class FleetNode(Node):
                         f"no measurement for {self.p['stale_timeout']:g} s")
                 if self.last_rx is not None:
                     self.get_logger().warning(f"{text}: statuses STALE")
-                self._publish_diag(offer_stale(self.fmt, self.throttle, now.nanoseconds / 1e9, text))
-                self.throttle.due(now.nanoseconds / 1e9)
-                return
-        if self.throttle.due(now.nanoseconds / 1e9):
+                changed = self.statuses.offer_stale(ts, text)
+                if changed:                    # a level change: at once
+                    self._publish_diag(changed)
+        if self.throttle.due(ts):
             self._publish_diag(self.throttle.keys())
+            self.throttle.roll()
 
 
 def _node_class():
