@@ -91,7 +91,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
     for r in rules:
         sec = {"param": r.param, "label": r.label, "unit": r.unit, "rule": r.rule,
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
-        if r.rule in ("threshold", "rebase", "load_baseline", "level"):
+        if r.rule in ("threshold", "rebase", "load_baseline", "level", "offset"):
             sec["C"] = round(float(r.C), 4)
         sec["direction"] = r.direction
         sec["hold"] = r.hold
@@ -110,6 +110,8 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
             sec["nis_gate"] = r.nis_gate
         if r.rule == "level" and r.tau > 0:
             sec["tau"] = r.tau
+        if r.rule == "offset":
+            sec.update(tau=r.tau, clear_fraction=r.clear_fraction)
         if r.ambiguous_load > 0:
             sec["ambiguous_load"] = r.ambiguous_load
         sec["warmup"] = r.warmup

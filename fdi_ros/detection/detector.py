@@ -80,7 +80,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline", "level")
+RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "offset")
 
 
 class DetectorConfigError(ValueError):
@@ -111,6 +111,7 @@ class FaultRule:
     load_margin: float = 1.0   # load_baseline: drop below the baseline that means a load [param units]
     load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
     ambiguous_load: float = 0.0  # N·m per unit of θ: alarms reported as "current or load: ambiguous"
+    clear_fraction: float = 0.5  # offset: in alarm, clear below this fraction of the level reached
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
@@ -126,7 +127,7 @@ class FaultRule:
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
         schema = schema_by_name(FAULT_RULE)
-        if rule in ("threshold", "rebase", "load_baseline", "level") and "C" not in d:
+        if rule in ("threshold", "rebase", "load_baseline", "level", "offset") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, _lo=None, default_v=None, _integer=False):
@@ -161,7 +162,8 @@ class FaultRule:
                    step_gate_param=gate_param, step_gate=num("step_gate", 0.0, 0.0),
                    step_hold=num("step_hold", 0, 0, True),
                    load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
-                   ambiguous_load=num("ambiguous_load", 0.0, 0.0))
+                   ambiguous_load=num("ambiguous_load", 0.0, 0.0),
+                   clear_fraction=num("clear_fraction"))
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -215,6 +217,7 @@ class _State:
     gate_left: int = 0
     gate_prev: float | None = None
     load: bool = False
+    peak: float = 0.0          # offset: the largest statistic since the alarm started
 
 
 class Detector:
@@ -271,6 +274,8 @@ class Detector:
                     st.t_last = t
                 dv = mean - st.base
                 stat, thr = (abs(dv) if r.direction == 0 else r.direction * dv), r.C
+            elif r.rule == "offset":
+                stat, thr = offset_step(st, r, t, mean)
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
@@ -295,6 +300,8 @@ class Detector:
             ended = persist(st, exceed, gated and not st.active, r.on_count, r.off_count, t)
             if ended and r.rule == "cusum":
                 st.g_pos = st.g_neg = 0.0
+            if r.rule == "offset":
+                offset_after(st, mean, ended)
             values = {}
             if st.active and r.ambiguous_load > 0:
                 # a load step and a current step are the same signal here: say so
@@ -335,7 +342,7 @@ def _bound(r: FaultRule, st: _State, sigma: float) -> float:
         return st.base + sign * r.C * sigma
     if r.rule == "load_baseline":
         return st.base + sign * r.C
-    if r.rule == "level":
+    if r.rule in ("level", "offset"):
         return st.base + sign * r.C
     return math.nan
 
@@ -354,6 +361,37 @@ def load_baseline_step(st: _State, r: FaultRule, t: float, mean: float) -> float
         st.base += a * (mean - st.base)
     st.t_last = t
     return 0.0 if st.load else x
+
+
+def offset_step(st: _State, r: FaultRule, t: float, mean: float) -> tuple[float, float]:
+    """One sample of the ``offset`` rule: the statistic ``|θ̂ − b|`` (one-sided:
+    ``direction·(θ̂ − b)``) against the baseline b (time constant ``tau``, frozen while in
+    alarm), and the bound it is compared with: C, or in alarm the clear bound
+    ``max(C, clear_fraction·peak)``, peak being the largest statistic since the alarm
+    started. Updates ``st.base`` and ``st.peak``."""
+    if st.t_last is None:
+        st.base = mean
+    elif not st.active and r.tau > 0:
+        st.base += min(1.0, max(0.0, t - st.t_last) / r.tau) * (mean - st.base)
+    st.t_last = t
+    dv = mean - st.base
+    stat = abs(dv) if r.direction == 0 else r.direction * dv
+    if not st.active:
+        st.peak = 0.0
+        return stat, r.C
+    st.peak = max(st.peak, stat)
+    return stat, max(r.C, r.clear_fraction * st.peak)
+
+
+def offset_after(st: _State, mean: float, ended: bool) -> None:
+    """After the ``offset`` rule's persistence step: when its alarm has just cleared, the
+    baseline is re-set to the current estimate (re-anchoring). Where θ̂ came back to, not the
+    pre-fault baseline, is the reference for the next change: what the fault left behind in
+    the split between f_s and the position states (or their slow wander during the fault) is
+    not a new fault."""
+    if ended:
+        st.base = mean
+        st.peak = 0.0
 
 
 def persist(st, exceed: bool, blocked: bool, on_count: int, off_count: int, t: float) -> bool:

@@ -261,7 +261,7 @@ FAULT_RULE = (
     S("label", "str", "", "human name in the status name and messages", default_text="by fault"),
     S("unit", "str", "", "unit of the parameter (messages)", default_text="by fault"),
     S("rule", "str", "threshold", "decision rule",
-      choices=("threshold", "cusum", "rebase", "load_baseline", "level"), live=True),
+      choices=("threshold", "cusum", "rebase", "load_baseline", "level", "offset"), live=True),
     S("C", "float", REQUIRED, "threshold multiplier: alarm while the statistic > C (C·σ on θ̂; "
       "load_baseline: in the parameter's unit)", min=0.0, live=True,
       default_text="required (threshold, rebase, load_baseline)"),
@@ -275,7 +275,7 @@ FAULT_RULE = (
       "above this (0 = off)", min=0.0, live=True),
     S("hold", "int", 3, "samples of the NIS gate (rebase: samples re-based after a NIS spike)", min=1,
       live=True),
-    S("tau", "float", 0.0, "baseline time constant (rebase, load_baseline; 0 = frozen)", unit="s",
+    S("tau", "float", 0.0, "baseline time constant (rebase, load_baseline, level, offset; 0 = frozen)", unit="s",
       min=0.0, live=True),
     S("warmup", "float", 0.1, "no alarm within this time of the first estimate", unit="s", min=0.0,
       live=True),
@@ -295,6 +295,10 @@ FAULT_RULE = (
     S("ambiguous_load", "float", 0.0, "threshold, load_baseline: N·m per unit of θ; an alarm is "
       "reported as \"current or load: ambiguous\" with both candidates (0 = off)", unit="N·m",
       min=0.0, live=True),
+    S("clear_fraction", "float", 0.5, "offset: in alarm, the statistic must fall below this "
+      "fraction of the largest value it reached (and below C) to clear; the baseline is then "
+      "re-set to the estimate", min=0.0, max=1.0, live=True,
+      expect="a fraction in [0, 1] of the level the alarm reached"),
 )
 
 JOINT_RULE = (
