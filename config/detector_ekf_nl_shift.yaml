@@ -1,8 +1,12 @@
 # Detector for continuous operation on ekf_nl_shift (issue 15; docs/CONTINUOUS_DESIGN.md).
-# actuator_current: the shipped `load_baseline` rule (ekf_nl's detector) on the no-decay f_a. position_sensor: the `level` rule (|f_s| > C in rad; sigma(f_s)
-# grows over long runs, so a C*sigma bound would rise to the small fault's size).
+# actuator_current: the shipped `load_baseline` rule (ekf_nl's detector) on the no-decay f_a.
+# position_sensor: the `offset` rule: |f_s - b| > C in rad against a 1 s baseline b, frozen
+# while in alarm; the alarm clears once |f_s - b| < max(C, 0.5 x the largest value it
+# reached), and b is then re-set to f_s (sigma(f_s) grows without bound on ekf_nl_shift, so
+# a C*sigma bound cannot be used; f_s is decided on its changes).
 # C values: the largest fault-free statistic over the calibration shift runs x 1.1
-# (bench/shift_probe.py --calibrate; figures in docs/CONTINUOUS_DESIGN.md).
+# (sensor: 6.4 mrad over 40 runs x 300 s, seeds 10000-10009, sets 3 and 4, without faults and
+# with current faults only: bench/sensor_offset_probe.py --calibrate; docs/CONTINUOUS_DESIGN.md).
 /**/detector:
   ros__parameters:
     hardware_id: industrial_actuator
@@ -33,10 +37,11 @@
       param: f_s
       label: position sensor
       unit: rad
-      rule: level
+      rule: offset
       tau: 1.0
+      clear_fraction: 0.5
       direction: 0
-      C: 0.0067
+      C: 0.007
       on_count: 2
       off_count: 2
       warn_fraction: 0.8

@@ -69,10 +69,10 @@ def test_ambiguous_load_must_be_a_number():
 def test_shift_presets_load_and_rigid_preset_reports_ambiguity():
     cfg = load_estimator("ekf_nl_shift")
     assert cfg.estimate == ("f_a", "f_s")
-    assert list(cfg.theta_decay) == [0.0, 0.01]      # no forgetting of f_a
+    assert list(cfg.theta_decay) == [0.0, 0.0]       # no forgetting of f_a nor f_s
     rules = {r.fault: r for r in load_rules("detector_ekf_nl_shift")}
     assert rules["actuator_current"].rule == "load_baseline"
-    assert rules["position_sensor"].rule == "level" and rules["position_sensor"].tau > 0
+    assert rules["position_sensor"].rule == "offset" and rules["position_sensor"].tau > 0
     rigid = {r.fault: r for r in load_rules("detector_ekf_l")}
     assert rigid["actuator_current"].ambiguous_load == pytest.approx(15.0)
 
