@@ -34,7 +34,7 @@ def status_fields(node, s, level=None, message=None) -> tuple:
     lv = s.level if level is None else level
     # the level on the estimate's own scale where the alarm starts: C·σ (threshold,
     # rebase, vector; ± for two-sided rules), b + C (load_baseline: above the no-load baseline)
-    if kind in ("load_baseline", "level") and math.isfinite(s.bound):
+    if kind in ("load_baseline", "level", "offset") and math.isfinite(s.bound):
         bound = s.bound
     else:
         bound = s.threshold * s.sigma if kind in ("threshold", "rebase", "vector") else s.threshold
