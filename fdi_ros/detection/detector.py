@@ -33,6 +33,14 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   fault's size, and f̂_s itself wanders by up to ≈ 10 mrad without a fault (measured on
   shift runs), slowly; a sensor offset is a change within 0.2 s, and its removal returns
   θ̂ to the baseline, so the alarm clears and the sensor returns to OK.
+- ``offset`` (the position sensor in continuous operation, on a filter without f_s decay):
+  ``level`` against the baseline (``tau``, frozen while in alarm), but in alarm the alarm
+  clears once the statistic is below ``max(C, clear_fraction·peak)``, peak being the largest
+  value since the alarm started, and b is then re-set to θ̂ (re-anchoring). Why: σ(f_s)
+  grows like √t there (the common shift of s0, s_l against f_s is not observable), so f̂_s is
+  decided on its changes; a removal brings θ̂ back nearer to b than to the level the offset
+  reached even when θ̂ wandered by more than C during the hold, so the alarm cannot latch,
+  and what the removal leaves behind in the f_s / position split is not a new fault.
 - ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
   per unit of θ, 0 = off): for a plant where a load step and a current step are the same
   signal (the rigid set 1): an alarm is reported as "actuator current or load: ambiguous"
@@ -93,7 +101,7 @@ class FaultRule:
     param: str                 # estimated parameter, e.g. f_a
     label: str                 # human name, e.g. "actuator current"
     unit: str = ""
-    rule: str = "threshold"    # threshold | cusum | rebase | load_baseline
+    rule: str = "threshold"    # threshold | cusum | rebase | load_baseline | level | offset
     C: float = 5.0             # threshold multiplier (threshold rule)
     k: float = 0.5             # CUSUM drift (in σ)
     h: float = 10.0            # CUSUM decision level
