@@ -169,3 +169,153 @@ class TestBadInput:
         from fdi_ros.tools.identify import main
         assert main(["bags/set3"]) == 2
         assert "fault" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- robot topics
+ARM = ["shoulder_pan", "shoulder_lift", "elbow_motor", "elbow", "wrist_1", "wrist_2", "wrist_3"]
+ORDERS = [[3, 0, 6, 2, 5, 1, 4], [2, 4, 0, 3, 6, 5, 1], [6, 5, 4, 3, 2, 1, 0]]
+EXAMPLE = "bags/example_actuator"
+FLEET_YAML = """\
+/**/fleet:
+  ros__parameters:
+    joint_states_topic: /joint_states
+    command_topic: /joint_speed_commands
+    command_array_topic: /forward_velocity_controller/commands
+    actuators: [shoulder, elbow]
+    shoulder:
+      motor_joint: shoulder_pan
+      servo_joint: shoulder_lift
+    elbow:
+      motor_joint: elbow_motor
+      servo_joint: elbow
+      command: {type: array, index: 4}
+      preset: my_actuator_not_identified_yet
+"""
+
+
+def write_robot_bag(src, dst):
+    """The samples of the bag-interface bag ``src`` as a 7-joint arm records them: one
+    /joint_states with all joints (name order changing between messages, every array
+    full), the elbow's speed command at index 4 of a Float64MultiArray logged 1 ms before
+    the measurement it is in force at, and as velocity[elbow_motor] of a 3-joint
+    JointState on /joint_speed_commands (its own order)."""
+    from rosbags.rosbag2 import Writer
+    from fdi_ros.bagio.actuator_bag import JS_TYPE, _typestore, joint_state, read_actuator_bag
+
+    d = read_actuator_bag(src)
+    ts = _typestore()
+    Arr = ts.types["std_msgs/msg/Float64MultiArray"]
+    Layout = ts.types["std_msgs/msg/MultiArrayLayout"]
+    rng = np.random.default_rng(3)
+    with Writer(dst, version=9) as w:
+        c_js = w.add_connection("/joint_states", JS_TYPE, typestore=ts)
+        c_arr = w.add_connection("/forward_velocity_controller/commands",
+                                 "std_msgs/msg/Float64MultiArray", typestore=ts)
+        c_cmd = w.add_connection("/joint_speed_commands", JS_TYPE, typestore=ts)
+        for k in range(len(d.t)):
+            t_ns = d.t0_ns + int(round(d.t[k] * 1e9))
+            data = rng.uniform(-1, 1, 7)
+            data[4] = d.n_ref[k]
+            w.write(c_arr, t_ns - 1_000_000, ts.serialize_cdr(
+                Arr(layout=Layout(dim=[], data_offset=0), data=data), "std_msgs/msg/Float64MultiArray"))
+            m = joint_state(ts, t_ns, "", ["wrist_1", "elbow_motor", "shoulder_pan"], [],
+                            [0.1, d.n_ref[k], -0.2])
+            w.write(c_cmd, t_ns, ts.serialize_cdr(m, JS_TYPE))
+            pos, vel = rng.uniform(-1, 1, 7), rng.uniform(-5, 5, 7)
+            vel[2], pos[3] = d.n_m[k], d.s_m[k]
+            o = ORDERS[(k // 700) % 3]
+            m = joint_state(ts, t_ns, "", [ARM[i] for i in o], pos[o], vel[o], rng.normal(size=7))
+            w.write(c_js, t_ns, ts.serialize_cdr(m, JS_TYPE))
+    return dst
+
+
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory):
+    """ident_1 and cal_set4_0 of the worked example as robot bags, and the fleet YAML."""
+    d = tmp_path_factory.mktemp("robot")
+    (d / "arm.yaml").write_text(FLEET_YAML)
+    return {"dir": d, "yaml": str(d / "arm.yaml"),
+            "ident": str(write_robot_bag(f"{EXAMPLE}/ident_1", d / "ident_1")),
+            "cal": str(write_robot_bag(f"{EXAMPLE}/cal_set4_0", d / "cal_set4_0"))}
+
+
+class TestRobotTopics:
+    def test_node_defaults_agree(self):
+        pytest.importorskip("rclpy")
+        from fdi_ros.identification.topics import NODE_TOPICS
+        from fdi_ros.nodes.fleet import NODE_PARAMS
+        assert NODE_TOPICS == {k: NODE_PARAMS[k][0] for k in NODE_TOPICS}
+
+    @pytest.mark.parametrize("how", ["array_by_file", "joint_state_by_options"])
+    def test_same_samples_as_the_bag_interface(self, robot, how):
+        from fdi_ros.identification.data import load_recordings
+        from fdi_ros.identification.topics import topic_map
+        if how == "array_by_file":
+            tm = topic_map(robot["yaml"], "elbow")
+            assert tm.uses_array and tm.command.index == 4
+        else:
+            tm = topic_map(None, None, joint_states_topic="/joint_states",
+                           command_topic="joint_speed_commands", motor_joint="elbow_motor",
+                           servo_joint="elbow")
+            assert not tm.uses_array and tm.command.joint == "elbow_motor"
+        (a,) = load_recordings([robot["ident"]], topics=tm)
+        (b,) = load_recordings([f"{EXAMPLE}/ident_1"])
+        assert a.T == b.T and len(a.u) == len(b.u) == 3000
+        np.testing.assert_array_equal(a.y, b.y)
+        np.testing.assert_array_equal(a.u, b.u)
+
+    def test_identify_gives_the_same_estimates(self, robot, tmp_path, capsys):
+        from fdi_ros.tools.identify import main
+        common = ["--free", "Jm,Jl,kg,Kr,taui,tauf", "--threads", "2"]
+        assert main([robot["ident"], "--params-file", robot["yaml"], "--actuator", "elbow",
+                     "--out", str(tmp_path / "robot.yaml"), *common]) == 0
+        out_robot = capsys.readouterr().out
+        assert main([f"{EXAMPLE}/ident_1", "--out", str(tmp_path / "iface.yaml"), *common]) == 0
+        out_iface = capsys.readouterr().out
+
+        def estimates(text):
+            return [ln for ln in text.splitlines()
+                    if ln.strip().startswith(("Jm", "Jl", "kg", "Kr", "taui", "tauf", "sigma", "σ"))]
+        assert "data[4] of /forward_velocity_controller/commands" in out_robot
+        assert estimates(out_robot) and estimates(out_robot) == estimates(out_iface)
+        import yaml
+        p = [yaml.safe_load((tmp_path / f).read_text()) for f in ("robot.yaml", "iface.yaml")]
+        plant = [next(iter(q.values()))["ros__parameters"]["plant"] for q in p]
+        assert plant[0] == plant[1]
+
+    def test_calibrate_same_thresholds(self, robot, tmp_path, capsys):
+        from fdi_ros.tools.calibrate import main
+        args = ["--estimator", "ekf_nl", "--jobs", "1"]
+        assert main([*args, "--bags", robot["cal"], "--params-file", robot["yaml"],
+                     "--actuator", "elbow", "--out", str(tmp_path / "r.yaml")]) == 0
+        assert main([*args, "--bags", f"{EXAMPLE}/cal_set4_0", "--out", str(tmp_path / "i.yaml")]) == 0
+        out = capsys.readouterr().out
+        lines = [ln for ln in out.splitlines() if ": rule " in ln]
+        assert len(lines) == 4 and [ln.split(" (max")[0] for ln in lines[:2]] == \
+            [ln.split(" (max")[0] for ln in lines[2:]]
+
+    def test_mapping_errors_name_the_parameter(self, robot, tmp_path, capsys):
+        from fdi_ros.identification.data import load_recordings
+        from fdi_ros.identification.topics import TopicMapError, topic_map
+        with pytest.raises(TopicMapError, match="--actuator: the parameter file lists"):
+            topic_map(robot["yaml"])
+        with pytest.raises(TopicMapError, match="'elbow' is not in|'knee' is not in"):
+            topic_map(robot["yaml"], "knee")
+        with pytest.raises(TopicMapError, match="elbow.command.index"):
+            topic_map(robot["yaml"], "elbow", **{"command.index": -1})
+        with pytest.raises(TopicMapError, match="give one"):
+            topic_map(None, None, **{"command.index": 1, "command.joint": "x"})
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(FLEET_YAML.replace("servo_joint: elbow", "servo_jiont: elbow"))
+        with pytest.raises(TopicMapError, match="elbow.servo_jiont"):
+            topic_map(str(bad), "elbow")
+        tm = topic_map(robot["yaml"], "elbow", servo_joint="knee")
+        with pytest.raises(IdentificationError, match="no joint 'knee' in joint_states name"):
+            load_recordings([robot["ident"]], topics=tm)
+        tm = topic_map(robot["yaml"], "elbow", joint_states_topic="/arm/joint_states")
+        with pytest.raises(IdentificationError, match="no /arm/joint_states topic"):
+            load_recordings([robot["ident"]], topics=tm)
+        from fdi_ros.tools.identify import main
+        assert main([robot["ident"], "--params-file", robot["yaml"]]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--actuator" in err[0]

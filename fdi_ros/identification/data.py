@@ -1,8 +1,10 @@
 """Fault-free recordings prepared for identification: checked, uniformly sampled segments.
 
 ``load_recordings(paths)`` reads bags of the actuator interface
-(:func:`fdi_ros.bagio.actuator_bag.read_actuator_bag`) and returns one :class:`Segment` per
-bag with ``y = [n_m, s_m/α]`` and the speed command n_ref. Identification assumes a
+(:func:`fdi_ros.bagio.actuator_bag.read_actuator_bag`), or a robot's bags through a
+:class:`~.topics.TopicMap` (``topics=``, :func:`.topics.read_mapped_bag`), and returns one
+:class:`Segment` per bag with ``y = [n_m, s_m/α]`` and the speed command n_ref. Samples
+before the first command of a robot's recording are left out (a note says how many). Identification assumes a
 constant sample time T and no faults, so every problem that would silently bias the fit is
 an :class:`IdentificationError` naming the bag and the reason: too short, non-finite
 samples, irregular stamps, sample times that differ between bags, or ground truth showing
@@ -58,16 +60,32 @@ def segment_from_arrays(name, t, n_m, s_m, n_ref, alpha: float) -> Segment:
                    u=np.ascontiguousarray(n_ref))
 
 
-def load_recordings(paths, alpha: float = 0.978) -> list[Segment]:
-    """Read and check fault-free bags (see module docstring)."""
+def load_recordings(paths, alpha: float = 0.978, topics=None, log=None) -> list[Segment]:
+    """Read and check fault-free bags (see module docstring); ``topics``: a
+    :class:`~.topics.TopicMap` for bags recorded off a robot (None: the bag interface);
+    ``log``: where notes go (a callable taking a line)."""
+    from .topics import first_command, read_mapped_bag
+
     if not paths:
         raise IdentificationError("no recordings given")
     segs = []
     for p in paths:
         try:
-            d = read_actuator_bag(p)
+            d = read_actuator_bag(p) if topics is None else read_mapped_bag(p, topics)
         except (BagError, FileNotFoundError) as e:
             raise IdentificationError(str(e)) from None
+        if topics is not None:
+            if getattr(d, "problem", None):
+                raise IdentificationError(f"{p}: {d.unusable} measurement(s) are not "
+                                          f"usable (first: {d.problem}); {topics.describe()}")
+            k = first_command(d)
+            if k == len(d.t):
+                raise IdentificationError(f"{p}: no usable speed command ({topics.describe()})")
+            if k:
+                if log:
+                    log(f"note: {p}: the first {k} samples ({d.t[k]:.3f} s) precede the first "
+                        f"command and are left out")
+                d.t, d.n_m, d.s_m, d.n_ref = (v[k:] for v in (d.t - d.t[k], d.n_m, d.s_m, d.n_ref))
         for key in ("f_a", "f_s"):
             v = d.truth.get(key)
             if v is not None and np.any(np.abs(np.nan_to_num(v)) > 0):

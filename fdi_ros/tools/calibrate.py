@@ -5,7 +5,9 @@ apart from the evaluation seeds), optionally also fault-free random variants (ot
 and references), runs the estimator with alarms disabled and writes
 ``detector_<preset>.yaml`` in the working directory (or ``--out``; never the shipped
 ``config/`` unless named there) with C = max statistic × (1 + margin). Fault-free bags can
-be given instead with ``--bags``; a bag whose ground truth shows a fault is refused.
+be given instead with ``--bags``; a bag whose ground truth shows a fault is refused. Bags
+recorded off a robot are read through the fleet node's mapping (``--params-file`` and/or
+``--joint-states-topic``, ``--motor-joint``, … as for ``fdi identify``).
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ from ..estimation.config import ConfigError
 from ..paramfile import ParamFileError, bag_path, config_path, load_params
 from ..sim.actuator_sim import simulate
 from ..sim.scenario import data_set, random_variant
+from ..identification.topics import (TopicMapError, add_topic_args, read_mapped_bag,
+                                    topics_from_args)
 from .common import (ArgParser, check_output_file, check_rules, data_sets, fail, load_estimator,
                      nonneg_float, nonneg_int, warn, write_text)
 
@@ -71,8 +75,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="output YAML (default detector_<preset>.yaml in the working "
                                   "directory; an existing one is not replaced without --out)")
     add_scale_args(ap)
+    add_topic_args(ap)
     a = ap.parse_args(argv)
     prog = "fdi calibrate"
+    try:
+        topics = topics_from_args(a)
+    except TopicMapError as e:
+        return fail(prog, str(e))
+    if topics is not None and not a.bags:
+        return fail(prog, "--params-file / the topic options map the topics of --bags; give --bags")
     try:
         cfg = load_estimator(a.estimator)
     except (ConfigError, ParamFileError, FileNotFoundError) as e:
@@ -113,7 +124,8 @@ def main(argv=None) -> int:
         data = []
         for b in a.bags:
             try:
-                d = read_actuator_bag(bag_path(b))
+                d = (read_actuator_bag(bag_path(b)) if topics is None
+                     else read_mapped_bag(bag_path(b), topics))
             except (BagError, FileNotFoundError) as e:
                 return fail(prog, f"{b}: {e}")
             faults = {f: w for f, w in d.fault_windows().items() if w is not None}
@@ -121,6 +133,9 @@ def main(argv=None) -> int:
                 return fail(prog, f"{b}: its ground truth shows faults "
                                   f"({', '.join(f'{f} {w[0]:.2f}-{w[1]:.2f} s' for f, w in faults.items())}); "
                                   f"calibrate on fault-free bags only (e.g. the *_nofault twins)")
+            if topics is not None and d.problem:
+                warn(prog, f"{b}: {d.unusable} measurement(s) not usable (first: {d.problem}); "
+                           f"{topics.describe()}")
             if not (d.truth or d.scenario):
                 warn(prog, f"{b}: no ground truth in the bag; assumed fault-free")
             data.append(d)

@@ -8,6 +8,12 @@ prints each with its 95 % interval or the reason it is held at its prior, tests 
 (innovation whiteness, NIS against its χ² band) and writes an estimator YAML to use with
 ``fdi calibrate --estimator`` and ``fdi eval`` / the nodes. ``--plots DIR`` draws measured
 versus simulated outputs and the innovations' autocorrelation.
+
+Bags recorded off a robot are read through the fleet node's mapping: ``--params-file``
+(the fleet node's parameter file, ``--actuator`` naming the actuator) and/or the same
+parameters as options (``--joint-states-topic``, ``--motor-joint``, ``--servo-joint``,
+``--command-topic`` + ``--command-joint``, or ``--command-array-topic`` +
+``--command-index``); :mod:`fdi_ros.identification.topics`.
 """
 from __future__ import annotations
 
@@ -19,6 +25,7 @@ from ..estimation.config import ConfigError, EKFConfig
 from ..identification.data import IdentificationError, load_recordings
 from ..identification.fit import Options, Problem, identify
 from ..identification.parameters import FREE
+from ..identification.topics import TopicMapError, add_topic_args, topics_from_args
 from ..identification.report import estimator_yaml, format_report, plot_fit, quality
 from ..models.actuator import ActuatorParams
 from ..paramfile import ParamFileError, config_path, load_params
@@ -42,7 +49,14 @@ def main(argv=None) -> int:
                     help="95 %% half width (fraction) above which a parameter counts as not "
                          "identifiable and is held at its prior (default 0.5)")
     ap.add_argument("--threads", type=int, default=0, help="threads for the Jacobian (0: all cores)")
+    add_topic_args(ap)
     a = ap.parse_args(argv)
+    try:
+        topics = topics_from_args(a)
+    except TopicMapError as e:
+        return fail(PROG, str(e))
+    if topics is not None:
+        print(f"reading {topics.describe()}")
     if a.model != "soft":
         return fail(PROG, f"--model: only 'soft' can be identified (the EKF-NL's model), got {a.model!r}")
     if not 0 < a.max_rel_ci < 10:
@@ -63,7 +77,7 @@ def main(argv=None) -> int:
                    noise0=(sn, ss, cfg.input_noise_std or 1.0))
     t0 = time.perf_counter()
     try:
-        segs = load_recordings(a.bags, prior.alpha)
+        segs = load_recordings(a.bags, prior.alpha, topics, log=print)
         if abs(segs[0].T - cfg.sample_time) > 1e-9:
             print(f"note: the recordings' sample time {segs[0].T:g} s differs from the base "
                   f"preset's {cfg.sample_time:g} s; the output uses the recordings'")
