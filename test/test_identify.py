@@ -123,6 +123,18 @@ class TestStatistics:
         # n (1 − ρ)/(1 + ρ) = n/9 for ρ = 0.8
         assert abs(effective_samples(x) / (len(x) / 9) - 1) < 0.3
 
+    def test_run_exceedance_bound(self):
+        from fdi_ros.detection.calibrate import run_exceedance_bound, sufficiency
+        # 16 runs: the largest maximum is exceeded by a new run with probability ≤ 17 %
+        assert abs(run_exceedance_bound(16, 0.05) - (1 - 0.05 ** (1 / 16))) < 1e-12
+        assert 0.170 < run_exceedance_bound(16, 0.05) < 0.171
+        assert run_exceedance_bound(0, 0.05) == 1.0
+        info = {"n_eff": {"actuator_current": 300.0}, "samples": 4000,
+                "per_run": [{"max": {"actuator_current": v}} for v in (0.2, 0.9, 0.5)]}
+        lines = sufficiency(info, 1e-4, 0.05)
+        assert len(lines) == 2 and not lines[0][1]
+        assert "largest of 3" in lines[1][2] and "0.9, 0.5, 0.2" in lines[1][2] and "0.63" in lines[1][2]
+
     def test_required_samples(self):
         assert required_samples(1e-4, 0.05) == math.ceil(math.log(0.05) / math.log(1 - 1e-4))
         assert required_samples(1e-4, 0.05) == 29956

@@ -201,6 +201,17 @@ def calibrate_parallel(ekf_cfg, rules: list[FaultRule], fault_free_data, margin:
                  "samples": samples, "n_eff": n_eff, "per_run": per_run}
 
 
+def run_exceedance_bound(n_runs: int, delta: float) -> float:
+    """The largest of ``n_runs`` independent run maxima bounds the probability q that a new
+    run of the same kind exceeds it: with confidence 1 − δ, q ≤ 1 − δ^(1/n). A bound per
+    run, not per sample: the fault-free statistic's tail comes from events (reference steps
+    into the current limit, load onsets and removals), one or a few per run, so it is the
+    number of such runs, not of samples, that says how well the tail was seen."""
+    if n_runs < 1:
+        return 1.0
+    return 1.0 - delta ** (1.0 / n_runs)
+
+
 def sufficiency(info: dict, p: float, delta: float) -> list[tuple[str, bool, str]]:
     """Per fault: (fault, enough, sentence) comparing the effective samples seen with
     :func:`required_samples` for the stated per-sample false-alarm rate p at confidence 1 − δ."""
@@ -214,4 +225,15 @@ def sufficiency(info: dict, p: float, delta: float) -> list[tuple[str, bool, str
                            f"false-alarm rate ≤ {p:g} at {100 * (1 - delta):.0f} % confidence needs "
                            f"≥ {need} effective samples (n ≥ ln δ / ln(1 − p)); these data support "
                            f"p ≤ {claim:.2g}"))
+    runs = info.get("per_run") or []
+    if runs:
+        q = run_exceedance_bound(len(runs), delta)
+        for f in info["n_eff"]:
+            top = sorted((r["max"].get(f, math.nan) for r in runs), reverse=True)[:3]
+            out.append((f, True, f"{f}: per run: the largest of {len(runs)} fault-free runs' maxima "
+                                 f"(top three {', '.join(f'{v:.3g}' for v in top)}) is exceeded by a new "
+                                 f"run of the same kind with probability ≤ {q:.2g} at "
+                                 f"{100 * (1 - delta):.0f} % confidence (1 − δ^(1/n)); the tail of the "
+                                 f"statistic comes from events — load removals, steps into the "
+                                 f"current limit — so record many of each kind the machine sees"))
     return out

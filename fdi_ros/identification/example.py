@@ -114,12 +114,23 @@ def write_recording(path, sim, with_scenario: bool = True):
             w.write(c_cmd, t_ns, ts.serialize_cdr(m, JS_TYPE))
 
 
-def write_example(outdir, plant: ActuatorParams = EXAMPLE_PLANT) -> list:
+#: a second off-benchmark actuator (other directions, 30–60 % off) to check that what is
+#: measured on the example is not particular to it; ``seed_offset`` moves every noise seed
+SECOND_PLANT = _B.with_(
+    Jm=_B.Jm * 0.6, Jl=_B.Jl * 1.4, kg=_B.kg * 1.5, dg=_B.dg * 1.4, bm=_B.bm * 0.5,
+    Qcm=_B.Qcm * 0.6, Qsm=_B.Qsm * 0.6, Qcl=_B.Qcl * 0.7, Qsl=_B.Qsl * 0.7,
+    Kq=_B.Kq * 1.3, Kr=_B.Kr * 0.65, taui=_B.taui * 0.6, tauf=_B.tauf * 1.4,
+)
+
+
+def write_example(outdir, plant: ActuatorParams = EXAMPLE_PLANT, seed_offset: int = 0) -> list:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    groups = [(identification_scenarios(), False), (calibration_scenarios(), False),
-              (fault_scenarios(), True)]
+    o = int(seed_offset)
+    groups = [(identification_scenarios(first_seed=500 + o), False),
+              (calibration_scenarios(first_seed=3000 + o), False),
+              (fault_scenarios(seed=4000 + o), True)]
     for scs, keep in groups:
         by_dur: dict = {}
         for s in scs:
@@ -135,5 +146,8 @@ def write_example(outdir, plant: ActuatorParams = EXAMPLE_PLANT) -> list:
 
 
 if __name__ == "__main__":
-    for p in write_example(sys.argv[1] if len(sys.argv) > 1 else "bags/example_actuator"):
+    # python -m fdi_ros.identification.example [DIR [second]]: the example, or the second actuator
+    second = len(sys.argv) > 2 and sys.argv[2] == "second"
+    for p in write_example(sys.argv[1] if len(sys.argv) > 1 else "bags/example_actuator",
+                           SECOND_PLANT if second else EXAMPLE_PLANT, 100 if second else 0):
         print(f"wrote {p}")
