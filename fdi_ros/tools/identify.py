@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     print(format_report(res, q))
     preset = os.path.splitext(os.path.basename(a.out))[0]
     base = dict(base)
-    base["sample_time"] = float(segs[0].T)
+    base["sample_time"] = round(float(segs[0].T), 9)   # the median of float stamps: 0.0099999…
     text = estimator_yaml(base, res, preset, prior.alpha, a.bags)
     try:
         EKFConfig.from_dict(load_params_text(text))
