@@ -331,3 +331,23 @@ class TestRobotTopics:
         assert main([robot["ident"], "--params-file", robot["yaml"]]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--actuator" in err[0]
+
+    def test_options_are_the_node_parameters(self, capsys):
+        import argparse
+        from fdi_ros.identification.topics import add_topic_args, topics_from_args
+        ap = argparse.ArgumentParser()
+        add_topic_args(ap)
+        assert topics_from_args(ap.parse_args([])) is None      # the bag interface
+        tm = topics_from_args(ap.parse_args(
+            ["--joint-states-topic", "joint_states", "--motor-joint", "elbow_motor", "--servo-joint",
+             "elbow", "--command-array-topic", "/forward_velocity_controller/commands",
+             "--command-index", "4"]))
+        assert (tm.joint_states_topic, tm.motor_joint, tm.servo_joint, tm.uses_array,
+                tm.command.index, tm.command_array_topic) == \
+            ("/joint_states", "elbow_motor", "elbow", True, 4, "/forward_velocity_controller/commands")
+        from fdi_ros.tools.calibrate import main
+        assert main(["--params-file", "missing.yaml", "--out", "unused.yaml"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--params-file: cannot read parameter file missing.yaml" in err[0]
+        assert main(["--motor-joint", "elbow_motor", "--out", "unused.yaml"]) == 2
+        assert "give --bags" in capsys.readouterr().err
