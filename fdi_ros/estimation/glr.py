@@ -1,0 +1,307 @@
+"""Willsky–Jones generalised likelihood ratio (GLR) on the EKF-NL's innovations (issue 15).
+
+In steady state only the sum of the current fault f_a and the load Q_l (current-equivalent,
+N·Kq = 15 N·m/A) is observable; the only separate signature is the gear's transient in the
+first samples after a step. The EKF splits every step between f̂_a and i2 by their prior
+variances and does not use that transient. This module runs beside the filter and tests,
+at every sample, the hypotheses "a step of unknown size ν of type j began at θ" for the
+jump types j ∈ {f_a, Q_l} (and optionally f_s) and every onset θ in a window of W samples,
+each on a grid of sub-sample onsets (a step between two samples gives a partial first
+sample). For each hypothesis the innovation signature G_k(θ, j) — the change of the
+innovation ν_k that the step would cause through the filter — is propagated recursively
+with the filter's own gain K_k (Willsky & Jones 1976):
+
+    α_{k} = Φ̃ α_{k−1} + b_j          (the true states' response to the step, from θ on)
+    β_{k|k−1} = Φ̃ β_{k−1|k−1}         (the filter's predicted response)
+    G_k = H (α_k − β_{k|k−1})          (the innovation's response)
+    β_{k|k} = β_{k|k−1} + K_k G_k
+
+with Φ̃ and b_j the zero-order-hold discretisation, at the filter's estimate, of the soft
+model's Jacobian with the Coulomb friction slopes removed (a step of tens of N·m saturates
+the friction at once; the tanh slope at standstill, 200 N·m·s/rad on the load side, is a
+small-signal property that would make every load step look damped). The step enters α in
+the interval where the plant's step is, not one sample later as the filter's own
+random-walk parameter model would have it. Then d = Σ Gᵀ S⁻¹ ν, C = Σ Gᵀ S⁻¹ G, the size
+estimate ν̂ = d/C and the log-likelihood ratio ℓ = d²/C (twice the log of the GLR).
+The evidence per type j is the largest ℓ over θ and the sub-sample grid, with its ν̂ and θ̂;
+isolation is the log-likelihood ratio ℓ_fa − ℓ_Ql. Sizes of f_a are in A, of Q_l in
+current-equivalent A (a Q_l step of −15·ν N·m), so that ν̂ has the same sign and steady-state
+meaning for both.
+
+ROS-free; the filter quantities (Φ, K, S, ν, H) are read from the :class:`ParameterEKF` after
+each step (:class:`FilterTap`).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .ekf import ParameterEKF
+
+#: current-equivalent of a load step: Q_l = −LOAD_PER_A·ν N·m acts as f_a = +ν A (N·Kq)
+JUMPS = ("f_a", "Q_l", "f_s")
+
+
+class FilterTap:
+    """Φ_k (the prediction's transition matrix from sample k−1 to k), K_k, S_k and ν_k of a
+    :class:`ParameterEKF` after its step k. With the compiled actuator backend they are read
+    from its workspace (no recomputation); otherwise Φ is recomputed by the NumPy backend at
+    the previous posterior and K from P⁻ (the same arithmetic)."""
+
+    def __init__(self, ekf: ParameterEKF):
+        self.ekf = ekf
+        b = ekf.backend
+        n, ny = ekf.n, ekf.model.ny
+        self.n, self.ny = n, ny
+        self._numba = getattr(b, "name", "") == "numba" and getattr(b, "kind", "") == "soft"
+        if self._numba:
+            from .backends.numba_kernels import joseph_ws_size  # noqa: F401
+            self._wo = int(b.C[9])
+        self._prev = None
+
+    def before(self) -> None:
+        """Remember the posterior and command before a step (the NumPy path needs them)."""
+        e = self.ekf
+        if not self._numba:
+            self._prev = (e.z.copy(), e.P.copy(), None if e.u is None else e.u.copy(), e.t, e.ell)
+
+    def after(self, res):
+        """(Φ or None on the first sample, K (n, ny), S (ny, ny), ν (ny))."""
+        e = self.ekf
+        n, ny = self.n, self.ny
+        S = np.asarray(res.S, float).reshape(ny, ny)
+        r = np.asarray(res.innovation, float)
+        if self._numba:
+            W = e.backend.W
+            Phi = W[:n * n].reshape(n, n).copy()
+            o = self._wo + n * ny
+            K = W[o:o + n * ny].reshape(n, ny).copy()
+            return Phi, K, S, r
+        z0, P0, u0, t0, ell0 = self._prev
+        if u0 is None or t0 is None:
+            Phi = None
+            Pm = P0
+        else:
+            Phi, Qd = e._numpy.discretization(z0, u0, float(res.t) - t0, ell0)
+            Pm = Phi @ P0 @ Phi.T + Qd
+        spec = e.spec
+        Cx, Cp = spec.model.h_jacobians(z0[:spec.nx], spec.p_full(z0[spec.nx:], ell0))
+        H = np.hstack([Cx, Cp[:, spec.theta_idx]])
+        K = np.linalg.solve(S, (Pm @ H.T).T).T
+        return Phi, K, S, r
+
+
+@dataclass
+class GLRConfig:
+    """Settings of :class:`InnovationGLR`.
+
+    window: onsets tested, in samples back from the current one (W).
+    subsample: onsets per sample interval (1: the step at the start of the interval only).
+    jumps: jump types tested (subset of ``JUMPS``).
+    friction: keep the tanh Coulomb slopes in the signature model (False: removed).
+    load_per_amp: N·m of Q_l per current-equivalent ampere (N·Kq)."""
+
+    window: int = 10
+    subsample: int = 4
+    jumps: tuple = ("f_a", "Q_l")
+    friction: bool = False
+    load_per_amp: float = 15.0
+
+    def __post_init__(self):
+        if int(self.window) < 1:
+            raise ValueError(f"glr.window: {self.window!r} must be ≥ 1 sample")
+        if int(self.subsample) < 1:
+            raise ValueError(f"glr.subsample: {self.subsample!r} must be ≥ 1")
+        bad = [j for j in self.jumps if j not in JUMPS]
+        if bad or not self.jumps:
+            raise ValueError(f"glr.jumps: {list(self.jumps)!r} must be a non-empty subset of {list(JUMPS)}")
+        if not self.load_per_amp > 0:
+            raise ValueError(f"glr.load_per_amp: {self.load_per_amp!r} must be > 0 N·m/A")
+        self.window, self.subsample, self.jumps = int(self.window), int(self.subsample), tuple(self.jumps)
+
+
+@dataclass
+class GLREvidence:
+    """Per jump type j (in ``jumps`` order): the largest ℓ_j over the window, its size ν̂_j
+    (A or current-equivalent A; rad for f_s) and its onset age (samples back: 0 = the step
+    lies in the last interval) with the sub-sample fraction; ``ell_max`` the largest of all."""
+
+    jumps: tuple
+    ell: np.ndarray
+    nu: np.ndarray
+    age: np.ndarray
+    frac: np.ndarray
+
+    def of(self, j: str):
+        i = self.jumps.index(j)
+        return float(self.ell[i]), float(self.nu[i]), int(self.age[i])
+
+
+class InnovationGLR:
+    """The Willsky–Jones GLR beside one :class:`ParameterEKF` on the soft actuator model (see
+    the module doc). Call :meth:`step` instead of ``ekf.step``; it returns the filter's
+    :class:`StepResult` and the :class:`GLREvidence`. :meth:`restart` drops every open
+    hypothesis (after a decision, so that one step is not found twice)."""
+
+    def __init__(self, ekf: ParameterEKF, config: GLRConfig | None = None):
+        self.ekf = ekf
+        self.cfg = cfg = config or GLRConfig()
+        m = ekf.model
+        if tuple(m.state_names) != ("n_f", "i2", "n_m", "n_l", "s0", "s_l"):
+            raise ValueError("glr: the innovation GLR needs the soft actuator model (6 states)")
+        self.tap = FilterTap(ekf)
+        sig = copy.copy(m)
+        if not cfg.friction:
+            sig.params = dataclasses.replace(m.params, Qcm=0.0, Qcl=0.0)
+        self._sig = sig
+        self.nx, self.n = ekf.nx, ekf.n
+        spec = ekf.spec
+        Cx, Cp = m.h_jacobians(np.zeros(m.nx), np.zeros(m.np_))
+        self.H = np.hstack([Cx, Cp[:, spec.theta_idx]])
+        self.alpha_s = float(m.params.alpha)
+        self.J = len(cfg.jumps)
+        self.Wn = cfg.window
+        self.q = cfg.subsample
+        self.M = self.J * self.Wn * self.q           # columns: (age, j, frac) flattened
+        self.reset()
+
+    def reset(self) -> None:
+        n, M = self.n, self.M
+        self.Al = np.zeros((n, M))        # α_k per hypothesis
+        self.Be = np.zeros((n, M))        # β_{k|k} per hypothesis
+        self.d = np.zeros(M)
+        self.C = np.zeros(M)
+        self.live = np.zeros(M, bool)
+        self.k = 0
+
+    restart = reset
+
+    # ------------------------------------------------------------ signature model
+    def _signature_system(self, z, ell, dt):
+        """(Φ̃ over dt, B_q (n, J·q): the response at the sample of a unit step of each type
+        that began at fraction φ = i/q of the interval). Zero-order hold of
+        [[A, B_θ, B_in], [0, Fθ, 0], [0, 0, 0]] at the estimate z."""
+        e = self.ekf
+        spec = e.spec
+        nx, n, cfg = self.nx, self.n, self.cfg
+        m = self._sig
+        x, th = z[:nx], z[nx:]
+        p = spec.p_full(th, ell)
+        A, Bp, _ = m.jacobians(x, np.zeros(1), p)
+        cols = []
+        for j in cfg.jumps:
+            if j == "f_a":
+                cols.append(Bp[:, 0])
+            elif j == "Q_l":
+                cols.append(-cfg.load_per_amp * Bp[:, 2])   # current-equivalent: Q_l = −15·ν
+            else:
+                cols.append(np.zeros(nx))                    # f_s enters y directly
+        J = len(cols)
+        N = n + J
+        G = np.zeros((N, N))
+        G[:nx, :nx] = A
+        G[:nx, nx:n] = Bp[:, spec.theta_idx]
+        G[nx:n, nx:n] = np.diag(spec.Ftheta)
+        G[:nx, n:] = np.stack(cols, axis=1)
+        q = self.q
+        Eh = expm(G * (dt / q))
+        Ph, Gh = Eh[:n, :n], Eh[:n, n:]
+        # response at the sample of a step that began (q − i)·h before it: Σ_{r<q−i} Φ_h^r Γ_h
+        B = np.zeros((n, J, q))
+        acc = np.zeros((n, J))
+        pw = np.eye(n)
+        resp = []
+        for r in range(q):
+            acc = acc + pw @ Gh
+            resp.append(acc.copy())
+            pw = pw @ Ph
+        Phi = pw
+        for i in range(q):
+            B[:, :, i] = resp[q - 1 - i]          # fraction i/q: (q − i) sub-intervals of effect
+        for jj, j in enumerate(cfg.jumps):
+            if j == "f_s":                         # a sensor step: a measurement offset, no state
+                B[:, jj, :] = 0.0
+        return Phi, B, np.stack(cols, axis=1)
+
+    # ------------------------------------------------------------ per sample
+    def step(self, t: float, y, u):
+        """One filter step and the GLR update: (StepResult, GLREvidence)."""
+        e = self.ekf
+        z_prev = e.z.copy()
+        ell_prev = e.ell
+        t_prev = e.t
+        self.tap.before()
+        res = e.step(t, y, u)
+        Phi_f, K, S, r = self.tap.after(res)
+        ev = self.update(res, K, S, r, z_prev, ell_prev, None if t_prev is None else float(t) - t_prev)
+        return res, ev
+
+    def update(self, res, K, S, r, z_prev, ell_prev, dt):
+        cfg = self.cfg
+        J, Wn, q, n = self.J, self.Wn, self.q, self.n
+        H = self.H
+        if dt is None:                                  # first sample: nothing to test
+            return self._evidence()
+        Phi, B, _ = self._signature_system(z_prev, ell_prev, dt)
+        # shift the window: drop the oldest age, open the new age-0 hypotheses
+        Al = self.Al.reshape(n, Wn, J, q)
+        Be = self.Be.reshape(n, Wn, J, q)
+        d = self.d.reshape(Wn, J, q)
+        C = self.C.reshape(Wn, J, q)
+        live = self.live.reshape(Wn, J, q)
+        Al[:, 1:] = Al[:, :-1].copy()
+        Be[:, 1:] = Be[:, :-1].copy()
+        d[1:] = d[:-1].copy()
+        C[1:] = C[:-1].copy()
+        live[1:] = live[:-1].copy()
+        Al[:, 0] = 0.0
+        Be[:, 0] = 0.0
+        d[0] = 0.0
+        C[0] = 0.0
+        live[0] = True
+        self.Al = Al = Al.reshape(n, -1)
+        self.Be = Be = Be.reshape(n, -1)
+        self.d, self.C, self.live = d.reshape(-1), C.reshape(-1), live.reshape(-1)
+        # α_k = Φ̃ α_{k−1} + (full-interval response for old onsets, partial for the new ones)
+        full = np.repeat(B[:, :, 0][:, None, :, None], Wn, axis=1).repeat(q, axis=3).reshape(n, -1)
+        full = full.reshape(n, Wn, J, q)
+        full[:, 0] = B                                   # age 0: the partial first interval
+        full = full.reshape(n, -1)
+        Al[:] = Phi @ Al + full
+        Bp = Phi @ Be
+        G = H @ (Al - Bp)                                # (ny, M)
+        fs = [jj for jj, j in enumerate(cfg.jumps) if j == "f_s"]
+        if fs:                                           # f_s: a constant measurement offset
+            g = G.reshape(-1, Wn, J, q)
+            g[1, :, fs[0], :] += 1.0 / self.alpha_s
+        Si = np.linalg.inv(S)
+        SG = Si @ G
+        self.d += SG.T @ r
+        self.C += np.einsum("ij,ij->j", G, SG)
+        Be[:] = Bp + K @ G
+        self.k += 1
+        return self._evidence()
+
+    def _evidence(self) -> GLREvidence:
+        J, Wn, q = self.J, self.Wn, self.q
+        C = np.where(self.live & (self.C > 0), self.C, np.inf)
+        ell = (self.d ** 2 / C).reshape(Wn, J, q)
+        nu = (self.d / C).reshape(Wn, J, q)
+        L = np.zeros(J)
+        V = np.zeros(J)
+        A = np.zeros(J, int)
+        F = np.zeros(J)
+        for jj in range(J):
+            e = ell[:, jj, :]
+            i = int(np.argmax(e))
+            a, f = divmod(i, q)
+            L[jj] = e[a, f]
+            V[jj] = nu[a, jj, f]
+            A[jj] = a
+            F[jj] = f / q
+        return GLREvidence(self.cfg.jumps, L, V, A, F)
