@@ -305,3 +305,149 @@ class InnovationGLR:
             A[jj] = a
             F[jj] = f / q
         return GLREvidence(self.cfg.jumps, L, V, A, F)
+
+
+@dataclass
+class LedgerConfig:
+    """Settings of :class:`GLRLedger`.
+
+    event: ℓ (the largest over the window and the jump types) that opens a decision.
+    decide: samples after the estimated onset at which the pending event is classified
+        (the gear transient lasts 3–4 samples).
+    penalty: log-likelihood cost of a hypothesis with a free size (a new fault, a new load)
+        against one whose size the ledger knows (the end of the open fault, the removal of
+        the open load).
+    direction: +1 / −1: only current faults of that sign are hypothesised (the actuator's
+        one-sided test: a negative current step beside the usual load is the same-sign case);
+        0: either sign."""
+
+    event: float = 12.0
+    decide: int = 4
+    penalty: float = 6.0
+    direction: int = 1
+
+    def __post_init__(self):
+        if not self.event > 0:
+            raise ValueError(f"glr.event: {self.event!r} must be > 0")
+        if int(self.decide) < 0:
+            raise ValueError(f"glr.decide: {self.decide!r} must be ≥ 0 samples")
+        if not self.penalty >= 0:
+            raise ValueError(f"glr.penalty: {self.penalty!r} must be ≥ 0")
+        self.decide = int(self.decide)
+        if self.direction not in (-1, 0, 1):
+            raise ValueError(f"glr.direction: {self.direction!r} must be -1, 0 or 1")
+
+
+@dataclass
+class LedgerDecision:
+    """One classified event: its time, onset time, hypothesis (``fault_onset``,
+    ``fault_end``, ``load_onset``, ``load_removal``), the size ν̂ (A, current-equivalent for
+    a load), the scores of all hypotheses and the margin of the chosen one over the best
+    other."""
+
+    t: float
+    onset: float
+    kind: str
+    size: float
+    ell_fa: float
+    ell_ql: float
+    scores: dict
+    margin: float
+
+
+class GLRLedger:
+    """Bookkeeping of open events on the GLR's decisions (issue 15, candidate 2).
+
+    At most one current fault F and one load L are open (sizes in A, the load current-
+    equivalent: Q_l = −15·L N·m). When the GLR's ℓ exceeds ``event``, the event is classified
+    ``decide`` samples after its estimated onset among the hypotheses allowed by what is
+    open, by log-likelihood (ℓ at the hypothesis's size, ``ℓ_j − C_j (ν̂_j − ν)²`` with
+    ``C_j = ℓ_j/ν̂_j²``):
+    a new fault (f_a step, free size: ℓ_fa − penalty), the end of the open fault (an f_a
+    step of −F), a new load (Q_l step, free size: ℓ_Ql − penalty), the removal of the open
+    load (a Q_l step of −L). A load's removal is thus the load-type jump opposite to the
+    open load, a fault's end the current-type jump opposite to the open fault. After a
+    decision the GLR restarts. :attr:`statistic` is the margin by which the open fault's
+    onset beat the best other hypothesis (0 while no fault is open): the current alarm's
+    decision statistic."""
+
+    def __init__(self, glr: InnovationGLR, config: LedgerConfig | None = None):
+        self.glr = glr
+        self.cfg = config or LedgerConfig()
+        if "f_a" not in glr.cfg.jumps or "Q_l" not in glr.cfg.jumps:
+            raise ValueError("glr ledger: the GLR must test both f_a and Q_l steps")
+        self._ia = glr.cfg.jumps.index("f_a")
+        self._iq = glr.cfg.jumps.index("Q_l")
+        self.reset()
+
+    def reset(self) -> None:
+        self.glr.reset()
+        self.fault = None        # open fault size [A]
+        self.load = None         # open load size [A equivalent]
+        self.statistic = 0.0
+        self.pending = False
+        self.decisions: list = []
+        self._t = []
+
+    def step(self, t: float, y, u):
+        """One filter + GLR step and the ledger's update: (StepResult, GLREvidence)."""
+        res, ev = self.glr.step(t, y, u)
+        self._t.append(float(t))
+        if len(self._t) > self.glr.Wn + 2:
+            del self._t[0]
+        self.observe(float(t), ev)
+        return res, ev
+
+    def observe(self, t: float, ev: GLREvidence) -> None:
+        c = self.cfg
+        ia, iq = self._ia, self._iq
+        la, lq = float(ev.ell[ia]), float(ev.ell[iq])
+        if not self.pending and max(la, lq) > c.event:
+            self.pending = True
+        if not self.pending:
+            return
+        j = ia if la >= lq else iq
+        if int(ev.age[j]) < c.decide and int(ev.age[j]) < self.glr.Wn - 1:
+            return
+        self._decide(t, ev)
+
+    @staticmethod
+    def _at(ell: float, nu: float, v: float) -> float:
+        """ℓ of the step of size v at the same onset (ℓ − C(ν̂ − v)², C = ℓ/ν̂²)."""
+        if nu == 0.0:
+            return 0.0
+        C = ell / (nu * nu)
+        return ell - C * (nu - v) ** 2
+
+    def _decide(self, t: float, ev: GLREvidence) -> None:
+        c = self.cfg
+        ia, iq = self._ia, self._iq
+        la, va = float(ev.ell[ia]), float(ev.nu[ia])
+        lq, vq = float(ev.ell[iq]), float(ev.nu[iq])
+        sc = {"load_onset": lq - c.penalty}
+        if c.direction == 0 or va * c.direction > 0:
+            sc["fault_onset"] = la - c.penalty
+        if self.fault is not None:
+            sc["fault_end"] = self._at(la, va, -self.fault)
+        if self.load is not None:
+            sc["load_removal"] = self._at(lq, vq, -self.load)
+        kind = max(sc, key=sc.get)
+        others = [v for k, v in sc.items() if k != kind]
+        margin = sc[kind] - max(others, default=0.0)
+        age = int(ev.age[ia if kind.startswith("fault") else iq])
+        ts = self._t
+        onset = ts[max(0, len(ts) - 1 - age)] if ts else t
+        size = va if kind.startswith("fault") else vq
+        if kind == "fault_onset":
+            self.fault = size if self.fault is None else self.fault + size
+            self.statistic = max(margin, 0.0) if self.statistic == 0.0 else self.statistic
+        elif kind == "fault_end":
+            self.fault = None
+            self.statistic = 0.0
+        elif kind == "load_onset":
+            self.load = size if self.load is None else self.load + size
+        else:
+            self.load = None
+        self.decisions.append(LedgerDecision(t, onset, kind, size, la, lq, sc, margin))
+        self.pending = False
+        self.glr.restart()
