@@ -314,36 +314,64 @@ class LedgerConfig:
     event: ℓ (the largest over the window and the jump types) that opens a decision.
     decide: samples after the estimated onset at which the pending event is classified
         (the gear transient lasts 3–4 samples).
-    penalty: log-likelihood cost of a hypothesis with a free size (a new fault, a new load)
-        against one whose size the ledger knows (the end of the open fault, the removal of
-        the open load).
+    penalty_fault, penalty_load: log-likelihood cost (in ℓ units, 2·log) of a hypothesis
+        with a free size — a new fault, a new load — against one whose size the ledger
+        knows (the end of the open fault, the removal of the open load); they also carry
+        the prior odds of the two (faults are rarer than loads).
+    penalty_overlap: extra cost of a second load while one is open.
+    penalty_assist: extra cost of an assisting load (Q_l < 0: a positive current-equivalent
+        step, the sign of the usual current fault).
+    histories: how many alternative event histories are kept (multiple-hypothesis
+        bookkeeping: a wrong label is revised when a later event fits another history
+        better).
     direction: +1 / −1: only current faults of that sign are hypothesised (the actuator's
-        one-sided test: a negative current step beside the usual load is the same-sign case);
-        0: either sign."""
+        one-sided test; a negative current step beside the usual load is the same-sign
+        case); 0: either sign.
+    shape_weight: weight τ ∈ [0, 1] of the transient's evidence between the types: the
+        scores use ``ℓ_max + τ·(ℓ_j − ℓ_max)`` (1: the GLR's ℓ_j as they are; 0: the types
+        are told apart by the bookkeeping and the sizes only). The soft model's transient
+        differs from the complex plant's (backlash, stiction), most at load removals.
+    size_spread: relative spread σ_r of a known size (the open load's or fault's, as
+        estimated at its onset): the end hypothesis is scored with the size marginalised
+        over N(−X, (σ_r·X)²), ``ℓ − C(ν̂ + X)²/(1 + C σ_r² X²)``, so a relative size error
+        costs ≈ (error/σ_r)² whatever the step's ℓ (0: the size is taken as exact)."""
 
-    event: float = 12.0
+    event: float = 8.0
     decide: int = 4
-    penalty: float = 6.0
+    penalty_fault: float = 6.0
+    penalty_load: float = 2.0
+    penalty_overlap: float = 8.0
+    penalty_assist: float = 8.0
+    histories: int = 12
     direction: int = 1
+    shape_weight: float = 0.3
+    size_spread: float = 0.1
 
     def __post_init__(self):
         if not self.event > 0:
             raise ValueError(f"glr.event: {self.event!r} must be > 0")
         if int(self.decide) < 0:
             raise ValueError(f"glr.decide: {self.decide!r} must be ≥ 0 samples")
-        if not self.penalty >= 0:
-            raise ValueError(f"glr.penalty: {self.penalty!r} must be ≥ 0")
-        self.decide = int(self.decide)
+        for k in ("penalty_fault", "penalty_load", "penalty_overlap", "penalty_assist"):
+            if not getattr(self, k) >= 0:
+                raise ValueError(f"glr.{k}: {getattr(self, k)!r} must be ≥ 0")
+        if int(self.histories) < 1:
+            raise ValueError(f"glr.histories: {self.histories!r} must be ≥ 1")
         if self.direction not in (-1, 0, 1):
             raise ValueError(f"glr.direction: {self.direction!r} must be -1, 0 or 1")
+        if not self.size_spread >= 0:
+            raise ValueError(f"glr.size_spread: {self.size_spread!r} must be ≥ 0")
+        if not 0.0 <= self.shape_weight <= 1.0:
+            raise ValueError(f"glr.shape_weight: {self.shape_weight!r} must be in [0, 1]")
+        self.decide, self.histories = int(self.decide), int(self.histories)
 
 
 @dataclass
 class LedgerDecision:
-    """One classified event: its time, onset time, hypothesis (``fault_onset``,
-    ``fault_end``, ``load_onset``, ``load_removal``), the size ν̂ (A, current-equivalent for
-    a load), the scores of all hypotheses and the margin of the chosen one over the best
-    other."""
+    """One classified event of the best history: its time, onset time, hypothesis
+    (``fault_onset``, ``fault_end``, ``load_onset``, ``load_removal``), the size ν̂ (A,
+    current-equivalent for a load), ℓ_fa and ℓ_Ql, and the scores of the hypotheses of the
+    history it extended."""
 
     t: float
     onset: float
@@ -352,24 +380,37 @@ class LedgerDecision:
     ell_fa: float
     ell_ql: float
     scores: dict
-    margin: float
+
+
+@dataclass
+class _History:
+    score: float
+    fault: float | None
+    load: float | None
+    labels: tuple
 
 
 class GLRLedger:
     """Bookkeeping of open events on the GLR's decisions (issue 15, candidate 2).
 
-    At most one current fault F and one load L are open (sizes in A, the load current-
-    equivalent: Q_l = −15·L N·m). When the GLR's ℓ exceeds ``event``, the event is classified
-    ``decide`` samples after its estimated onset among the hypotheses allowed by what is
-    open, by log-likelihood (ℓ at the hypothesis's size, ``ℓ_j − C_j (ν̂_j − ν)²`` with
-    ``C_j = ℓ_j/ν̂_j²``):
-    a new fault (f_a step, free size: ℓ_fa − penalty), the end of the open fault (an f_a
-    step of −F), a new load (Q_l step, free size: ℓ_Ql − penalty), the removal of the open
-    load (a Q_l step of −L). A load's removal is thus the load-type jump opposite to the
-    open load, a fault's end the current-type jump opposite to the open fault. After a
-    decision the GLR restarts. :attr:`statistic` is the margin by which the open fault's
-    onset beat the best other hypothesis (0 while no fault is open): the current alarm's
-    decision statistic."""
+    A *history* holds at most one open current fault F and the open load L (sizes in A, the
+    load current-equivalent: Q_l = −15·L N·m) and a cumulative log-likelihood score. When
+    the GLR's ℓ exceeds ``event``, the event is classified ``decide`` samples after its
+    estimated onset: every history branches into the hypotheses its open events allow,
+    scored by ℓ at the hypothesis's size (``ℓ_j − C_j (ν̂_j − ν)²``, ``C_j = ℓ_j/ν̂_j²``):
+
+    - a new fault: f_a step of free size (sign ``direction``), ``ℓ_fa − penalty_fault``;
+    - the end of the open fault: an f_a step of −F;
+    - a new load: Q_l step of free size, ``ℓ_Ql − penalty_load`` (plus
+      ``penalty_overlap`` beside an open load);
+    - the removal of the open load: a Q_l step of −L.
+
+    A load's removal is thus the load-type jump opposite to the open load, a fault's end
+    the current-type jump opposite to the open fault. The ``histories`` best branches are
+    kept (one per open-event state), so a label that a later event contradicts is revised.
+    After a decision the GLR restarts. :attr:`statistic` is the score of the best history
+    with a fault open minus that of the best without (0 when the best has none): the log-
+    likelihood ratio of "a current fault is present", the current alarm's statistic."""
 
     def __init__(self, glr: InnovationGLR, config: LedgerConfig | None = None):
         self.glr = glr
@@ -382,12 +423,23 @@ class GLRLedger:
 
     def reset(self) -> None:
         self.glr.reset()
-        self.fault = None        # open fault size [A]
-        self.load = None         # open load size [A equivalent]
+        self.hist = [_History(0.0, None, None, ())]
         self.statistic = 0.0
         self.pending = False
         self.decisions: list = []
         self._t = []
+
+    @property
+    def best(self) -> _History:
+        return self.hist[0]
+
+    @property
+    def fault(self):
+        return self.best.fault
+
+    @property
+    def load(self):
+        return self.best.load
 
     def step(self, t: float, y, u):
         """One filter + GLR step and the ledger's update: (StepResult, GLREvidence)."""
@@ -411,43 +463,66 @@ class GLRLedger:
             return
         self._decide(t, ev)
 
-    @staticmethod
-    def _at(ell: float, nu: float, v: float) -> float:
-        """ℓ of the step of size v at the same onset (ℓ − C(ν̂ − v)², C = ℓ/ν̂²)."""
+    def _at(self, ell: float, nu: float, v: float) -> float:
+        """ℓ of a step of size v (relative spread ``size_spread``) at the same onset:
+        ``ℓ − C(ν̂ − v)²/(1 + C σ_r² v²)``, C = ℓ/ν̂²."""
         if nu == 0.0:
             return 0.0
         C = ell / (nu * nu)
-        return ell - C * (nu - v) ** 2
+        sr = self.cfg.size_spread
+        return ell - C * (nu - v) ** 2 / (1.0 + C * sr * sr * v * v)
+
+    def _branches(self, h: _History, la, va, lq, vq):
+        c = self.cfg
+        out = []
+        if h.fault is None:
+            if c.direction == 0 or va * c.direction > 0:
+                out.append(("fault_onset", la - c.penalty_fault, va, h.load))
+        else:
+            out.append(("fault_end", self._at(la, va, -h.fault), None, h.load))
+        pl = c.penalty_load + (c.penalty_assist if vq > 0 else 0.0)
+        if h.load is None:
+            out.append(("load_onset", lq - pl, h.fault, vq))
+        else:
+            out.append(("load_onset", lq - pl - c.penalty_overlap, h.fault, h.load + vq))
+            out.append(("load_removal", self._at(lq, vq, -h.load), h.fault, None))
+        return out
 
     def _decide(self, t: float, ev: GLREvidence) -> None:
         c = self.cfg
         ia, iq = self._ia, self._iq
         la, va = float(ev.ell[ia]), float(ev.nu[ia])
         lq, vq = float(ev.ell[iq]), float(ev.nu[iq])
-        sc = {"load_onset": lq - c.penalty}
-        if c.direction == 0 or va * c.direction > 0:
-            sc["fault_onset"] = la - c.penalty
-        if self.fault is not None:
-            sc["fault_end"] = self._at(la, va, -self.fault)
-        if self.load is not None:
-            sc["load_removal"] = self._at(lq, vq, -self.load)
-        kind = max(sc, key=sc.get)
-        others = [v for k, v in sc.items() if k != kind]
-        margin = sc[kind] - max(others, default=0.0)
+        lm, tau = max(la, lq), c.shape_weight
+        la, lq = lm + tau * (la - lm), lm + tau * (lq - lm)
+        new = {}
+        for h in self.hist:
+            for kind, s, F, L in self._branches(h, la, va, lq, vq):
+                key = (F is None, L is None, None if F is None else round(F, 1),
+                       None if L is None else round(L, 1))
+                g = _History(h.score + s, F, L, h.labels + (kind,))
+                if key not in new or new[key].score < g.score:
+                    new[key] = g
+        hs = sorted(new.values(), key=lambda g: -g.score)[:c.histories]
+        top = hs[0].score
+        for g in hs:                      # keep the scores bounded (only differences matter)
+            g.score -= top
+        self.hist = hs
+        best = hs[0]
+        kind = best.labels[-1]
         age = int(ev.age[ia if kind.startswith("fault") else iq])
         ts = self._t
         onset = ts[max(0, len(ts) - 1 - age)] if ts else t
         size = va if kind.startswith("fault") else vq
-        if kind == "fault_onset":
-            self.fault = size if self.fault is None else self.fault + size
-            self.statistic = max(margin, 0.0) if self.statistic == 0.0 else self.statistic
-        elif kind == "fault_end":
-            self.fault = None
+        sc = {k: s for k, s, _, _ in self._branches(self.hist[0], la, va, lq, vq)}
+        self.decisions.append(LedgerDecision(t, onset, kind, size, la, lq, sc))
+        with_f = [g.score for g in hs if g.fault is not None]
+        without = [g.score for g in hs if g.fault is None]
+        if best.fault is None:
             self.statistic = 0.0
-        elif kind == "load_onset":
-            self.load = size if self.load is None else self.load + size
         else:
-            self.load = None
-        self.decisions.append(LedgerDecision(t, onset, kind, size, la, lq, sc, margin))
+            self.statistic = best.score - (max(without) if without else -math.inf)
+            if not math.isfinite(self.statistic):
+                self.statistic = 1e3
         self.pending = False
         self.glr.restart()
