@@ -43,7 +43,7 @@ from scipy.linalg import expm
 
 from .ekf import ParameterEKF
 
-#: current-equivalent of a load step: Q_l = −LOAD_PER_A·ν N·m acts as f_a = +ν A (N·Kq)
+#: the jump types a GLR can test (a Q_l step of size ν means Q_l = −load_per_amp·ν N·m)
 JUMPS = ("f_a", "Q_l", "f_s")
 
 
@@ -60,7 +60,8 @@ class FilterTap:
         self.n, self.ny = n, ny
         self._numba = getattr(b, "name", "") == "numba" and getattr(b, "kind", "") == "soft"
         if self._numba:
-            from .backends.numba_kernels import joseph_ws_size  # noqa: F401
+            # the packed constants' header: the offset of the update's workspace in W, where
+            # joseph_update leaves P Hᵀ then K; the prediction leaves Φ at W[:n²]
             self._wo = int(b.C[9])
         self._prev = None
 
@@ -237,11 +238,14 @@ class InnovationGLR:
         t_prev = e.t
         self.tap.before()
         res = e.step(t, y, u)
-        Phi_f, K, S, r = self.tap.after(res)
+        _, K, S, r = self.tap.after(res)
         ev = self.update(res, K, S, r, z_prev, ell_prev, None if t_prev is None else float(t) - t_prev)
         return res, ev
 
     def update(self, res, K, S, r, z_prev, ell_prev, dt):
+        """The GLR update after the filter's step: the window shifted by one sample, α, β,
+        G, d and C of every hypothesis advanced with the signature system at the previous
+        posterior ``z_prev`` (and ℓ ``ell_prev``) over ``dt`` and the filter's K, S, ν."""
         cfg = self.cfg
         J, Wn, q, n = self.J, self.Wn, self.q, self.n
         H = self.H
@@ -516,7 +520,6 @@ class GLRLedger:
         size = va if kind.startswith("fault") else vq
         sc = {k: s for k, s, _, _ in self._branches(self.hist[0], la, va, lq, vq)}
         self.decisions.append(LedgerDecision(t, onset, kind, size, la, lq, sc))
-        with_f = [g.score for g in hs if g.fault is not None]
         without = [g.score for g in hs if g.fault is None]
         if best.fault is None:
             self.statistic = 0.0
