@@ -743,14 +743,19 @@ def _f(s: str) -> float:
 # ----------------------------------------------------------------------------- inputs, reset
 class NodeMonitor:
     """The input and reset side of a node's health, as its own statuses on ``/diagnostics``
-    (published every ``diagnostics_period`` on a steady clock, stamped with the node clock):
+    (stamped with the node clock):
 
     - ``"<node>: input"``: WARN with the reason when a subscribed input topic has publishers
       whose QoS does not match (counted from the graph: publishers of the topic minus those
       matched; the incompatible-QoS event names the policy) or when no message arrived on it
       for ``input_timeout`` seconds since start or the last one; OK otherwise. Values per
       topic: ``<topic>.messages``, ``.publishers``, ``.incompatible_publishers``,
-      ``.reliability``, ``.silent_s``.
+      ``.reliability``, ``.silent_s``. Published the diagnostic_updater way
+      (:class:`~fdi_ros.status_throttle.StatusThrottle`): every ``diagnostics_period``
+      (steady clock) with the worst level since the previous periodic publication, and at
+      once on a level change. The inputs are checked every ``check_period`` (a quarter of
+      the shorter of ``diagnostics_period`` and ``input_timeout``, at most 0.25 s), at once
+      on an incompatible-QoS event and on the first message after a silence.
     - ``"<node>: reset"`` once a ``~/reset`` call was made (:func:`reset_service`): the
       latest call (accepted or refused by ``allow_reset``), published at once and then
       every period, with the counters ``resets`` and ``refused``.
@@ -779,8 +784,13 @@ class NodeMonitor:
         self.pub = None                   # the node's own diag_pub when it has one (publish)
         self.reset_status = None          # (level, message, values) of the latest reset call
         self.resets = self.refused = 0
-        self.timer = node.create_timer(float(period), self.publish,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        from ..status_throttle import StatusThrottle
+
+        self.throttle = StatusThrottle(float(period))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.check_period = min(0.25, min(float(period), self.timeout) / 4)
+        self.timer = node.create_timer(float(period), self.publish, clock=steady)
+        self.check_timer = node.create_timer(self.check_period, self.check, clock=steady)
 
     @classmethod
     def of(cls, node) -> "NodeMonitor":
@@ -794,22 +804,27 @@ class NodeMonitor:
         import inspect
         import time as _time
 
-        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None))
+        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None, silent_flag=False))
         mono = _time.monotonic
         try:
             two = len(inspect.signature(callback).parameters) == 2
         except (TypeError, ValueError):
             two = False
+        check = self.check
         if two:
             def cb(msg, info):
                 st["n"] += 1
                 st["last"] = mono()
                 callback(msg, info)
+                if st["silent_flag"]:     # the first message after a silence: OK at once
+                    check()
         else:
             def cb(msg):
                 st["n"] += 1
                 st["last"] = mono()
                 callback(msg)
+                if st["silent_flag"]:
+                    check()
         return cb
 
     def on_incompatible(self, topic: str, event) -> None:
@@ -819,11 +834,12 @@ class NodeMonitor:
             pol = QoSPolicyKind(event.last_policy_kind).name.lower()
         except Exception:
             pol = str(getattr(event, "last_policy_kind", "?"))
-        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None))
+        st = self.topics.setdefault(topic, dict(n=0, last=None, policy="", sub=None, silent_flag=False))
         st["policy"] = pol
         self.node.get_logger().warning(
             f"{topic}: a publisher with incompatible QoS ({pol}) is not received: "
             f"{self._fix(topic, pol)}")
+        self.check()                      # WARN at once
 
     def _fix(self, topic, pol) -> str:
         name = self.topics[topic]["sub"].topic_name if self.topics[topic]["sub"] is not None else topic
@@ -858,6 +874,7 @@ class NodeMonitor:
                                    f"{self._fix(topic, st['policy'])}"))
             silent = now - (st["last"] if st["last"] is not None else self.t0)
             st["silent"] = silent
+            st["silent_flag"] = silent >= self.timeout
             if silent >= self.timeout:
                 what = "since start" if st["last"] is None else "since the last one"
                 out.append((topic, f"no message on {name} for {silent:.1f} s {what} "
@@ -874,48 +891,81 @@ class NodeMonitor:
         self.publish(only_reset=True)
 
     # ------------------------------------------------------------ publishing
+    def _input_sample(self):
+        """(level, message, values) of the inputs now."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        probs = self.problems()
+        pairs = []
+        for topic, st in self.topics.items():
+            rel = "?"
+            if "silent" not in st:
+                continue              # not watched (destroyed)
+            if st["sub"] is not None:
+                try:
+                    rel = st["sub"].qos_profile.reliability.name.lower()
+                except Exception:
+                    pass
+            pairs += [(f"{topic}.messages", str(st["n"])),
+                      (f"{topic}.publishers", str(st.get("publishers", 0))),
+                      (f"{topic}.incompatible_publishers", str(st.get("incompatible", 0))),
+                      (f"{topic}.reliability", rel), (f"{topic}.silent_s", st.get("silent", math.nan))]
+        lv = DiagnosticStatus.WARN[0] if probs else DiagnosticStatus.OK[0]
+        msg = "; ".join(r for _, r in probs) if probs else "inputs received"
+        return lv, msg, pairs + [("input_timeout", self.timeout)]
+
+    def check(self) -> None:
+        """Evaluate the inputs now; publish ``"<node>: input"`` at once if its level changed."""
+        if not self.topics:
+            return
+        lv, msg, pairs = self._input_sample()
+        t = self.node.get_clock().now().nanoseconds / 1e9
+        if self.throttle.offer("input", lv, t, message=msg, payload=pairs):
+            self._send(self._input_status())
+
+    def _input_status(self):
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        lv, msg, episode = self.throttle.report("input")
+        pairs = self.throttle.payload("input") + [kv for kv in episode if kv[0] in (
+            "level_now", "worst_onset", "worst_end")]
+        return DiagnosticStatus(level=level_bytes(lv), name=f"{status_prefix(self.node)}: input",
+                                hardware_id=param_value(self.node, "hardware_id", "") or "",
+                                message=msg, values=key_values(pairs))
+
+    def _send(self, *sts) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = list(sts)
+        if self.pub is None:
+            self.pub = getattr(self.node, "diag_pub", None) or self.node.create_publisher(
+                DiagnosticArray, self._topic, 10)
+        self.pub.publish(arr)
+
     def publish(self, only_reset: bool = False) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        """The periodic publication (``only_reset``: the reset event, at once): the input
+        status's worst level since the previous one, then a new window."""
+        from diagnostic_msgs.msg import DiagnosticStatus
 
         node = self.node
         prefix = status_prefix(node)
         hw = param_value(node, "hardware_id", "") or ""
         sts = []
         if self.topics and not only_reset:
-            probs = self.problems()
-            pairs = []
-            for topic, st in self.topics.items():
-                rel = "?"
-                if "silent" not in st:
-                    continue              # not watched (destroyed)
-                if st["sub"] is not None:
-                    try:
-                        rel = st["sub"].qos_profile.reliability.name.lower()
-                    except Exception:
-                        pass
-                pairs += [(f"{topic}.messages", str(st["n"])),
-                          (f"{topic}.publishers", str(st.get("publishers", 0))),
-                          (f"{topic}.incompatible_publishers", str(st.get("incompatible", 0))),
-                          (f"{topic}.reliability", rel), (f"{topic}.silent_s", st.get("silent", math.nan))]
-            lv = DiagnosticStatus.WARN if probs else DiagnosticStatus.OK
-            msg = "; ".join(r for _, r in probs) if probs else "inputs received"
-            sts.append(DiagnosticStatus(level=lv, name=f"{prefix}: input", hardware_id=hw, message=msg,
-                                        values=key_values(pairs + [("input_timeout", self.timeout)])))
+            self.check()
+            if "input" in self.throttle:
+                sts.append(self._input_status())
+                self.throttle.roll()
         if self.reset_status is not None:
             lv, text = self.reset_status
             sts.append(DiagnosticStatus(level=level_bytes(lv), name=f"{prefix}: reset", hardware_id=hw,
                                         message=text, values=key_values(
                                             [("resets", str(self.resets)), ("refused", str(self.refused)),
                                              ("allow_reset", str(param_value(node, "allow_reset", True)).lower())])))
-        if not sts:
-            return
-        arr = DiagnosticArray()
-        arr.header.stamp = node.get_clock().now().to_msg()
-        arr.status = sts
-        if self.pub is None:
-            from diagnostic_msgs.msg import DiagnosticArray as _A
-            self.pub = getattr(node, "diag_pub", None) or node.create_publisher(_A, self._topic, 10)
-        self.pub.publish(arr)
+        if sts:
+            self._send(*sts)
 
 
 def input_subscription(node, msg_type, topic: str, callback, qos, raw: bool = False, **kw):
@@ -925,9 +975,15 @@ def input_subscription(node, msg_type, topic: str, callback, qos, raw: bool = Fa
     history}`` (e.g. ``best_effort``, which matches best-effort and reliable publishers), an
     incompatible-QoS event is logged with that fix, and ``"<node>: input"`` turns WARN with
     the reason while a publisher does not match or no message came for ``input_timeout``."""
+    import copy
+
     from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.qos_overriding_options import QoSOverridingOptions
 
+    # rclpy applies the overrides to the profile in place: a profile shared by several
+    # entities would carry one topic's override to the others (the command subscription
+    # turned best-effort with the measurement topic's override)
+    qos = copy.copy(qos)
     mon = NodeMonitor.of(node)
     events = SubscriptionEventCallbacks(incompatible_qos=lambda ev: mon.on_incompatible(topic, ev))
     sub = node.create_subscription(msg_type, topic, mon.wrap(topic, callback), qos, raw=raw,

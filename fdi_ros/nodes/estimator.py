@@ -13,7 +13,12 @@ model kind in ``adapters.py``) and publishes one ``fdi/estimate`` per accepted m
 stamped with it (encoding in ``_common``). Its status on ``/diagnostics``
 (``estimator_status``): ERROR when the NIS divergence guard re-initialised the filter, WARN for
 every measurement or command not used (counted by reason) and when no detector subscribes to
-the estimates. ``~/reset`` (std_srvs/Trigger) clears the filter and all pairing state.
+the estimates; published the diagnostic_updater way (:class:`~fdi_ros.status_throttle.
+StatusThrottle`, as the detector): every ``diagnostics_period`` and at once on a level change,
+with the worst level since the previous periodic publication. The input subscriptions are
+``_common.input_subscription``'s (QoS overridable, ``"<node>: input"`` WARN on an incompatible
+publisher or silence for ``input_timeout``). ``~/reset`` (std_srvs/Trigger) clears the filter
+and all pairing state.
 """
 from __future__ import annotations
 
@@ -27,12 +32,13 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..pairing import DROP, FINAL, NOTE, RESET, STEP, StreamPairer
+from ..status_throttle import StatusThrottle
 from ._common import (apply_sched, input_subscription, key_values, level_bytes, reset_service,
                       run_node, stamp_ns, status_prefix, warn_unapplied_sections)
 from .estimator_params import (DEFAULT_PRESET, NODE_PARAMS, PROG, build_config,  # noqa: F401
                                declare_params, pairing_config)
 from .estimator_publish import problem, publish_estimate
-from .estimator_status import filter_status, stats, status_pairs
+from .estimator_status import PAIRER_PROBLEMS, filter_status, stats, status_pairs
 
 
 class Estimator(Node):
@@ -52,6 +58,9 @@ class Estimator(Node):
         self.adapter = adapter_for(self.config, self.ekf)   # its topic defaults unless given
         overrides = getattr(self, "_parameter_overrides", {})
         p.update({k: v for k, v in self.adapter.defaults.items() if k not in overrides})
+        self.throttle = StatusThrottle(p["diagnostics_period"])
+        self._subs = -1                         # estimate subscribers at the last check
+        self._filter_now = -1                   # the filter status's level last offered
         self._init_state()
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
@@ -77,6 +86,8 @@ class Estimator(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(min(p["pairing_timeout"] / 2, 0.05), self.on_pairing_timer, clock=steady)
         self.create_timer(p["diagnostics_period"], self.publish_status, clock=steady)
+        # a detector (dis)appearing changes the level: seen within 0.1 s, published at once
+        self.create_timer(min(p["diagnostics_period"], 0.1), self.check_subscribers, clock=steady)
         self.sched = apply_sched(p["sched_priority"], p["cpu_affinity"], self.get_logger())
         self.executor_kind = p["executor"]
         self.get_logger().info(
@@ -90,7 +101,8 @@ class Estimator(Node):
         self.epoch_ns = None                    # filter time origin (the timeline's first stamp)
         self._stepped = False                   # the last STEP was accepted by the filter
         self.own = dict(processed=0, rejected=0, service_resets=0, guard_trips=0)
-        self._reported = self.counts
+        self._reported = self.counts            # at the previous periodic publication
+        self._sig = self._problem_sig()
         w = self.p["stats_window"]
         self.stamps, self.compute, self.nis = deque(maxlen=w), deque(maxlen=w), deque(maxlen=w)
         self.compute_max, self._warned, self._n_pub = 0.0, {}, 0
@@ -100,6 +112,11 @@ class Estimator(Node):
         c = dict(self.pairer.counts)
         c.update(self.own, rejected=self.own["rejected"] + c["malformed"])
         return c
+
+    def _problem_sig(self) -> tuple:
+        """The counters whose increase raises the filter status (cheap: read per call)."""
+        pc, own = self.pairer.counts, self.own
+        return (own["rejected"], own["guard_trips"], *[pc[k] for k in PAIRER_PROBLEMS])
 
     @property
     def pending(self):
@@ -171,6 +188,8 @@ class Estimator(Node):
     # ------------------------------------------------------------ the pairer's decisions
     def _apply(self, events):
         from ..estimation.ekf import RejectedSample
+        if not events:
+            return
         for ev in events:
             kind = ev[0]
             if kind == STEP:
@@ -190,6 +209,10 @@ class Estimator(Node):
                 self._warn(ev[3], text)
             elif kind == NOTE:
                 self._warn(ev[1], ev[2], period=0.0 if ev[1] == "jump" else 2.0)
+        sig = self._problem_sig()
+        if sig != self._sig:             # a problem counter rose: the level may have risen
+            self._sig = sig
+            self._offer_filter(rises_only=True)
 
     def _process(self, t_ns, item, u) -> bool:
         """Step the filter with the measurement and the command u; publish. True when the
@@ -224,17 +247,68 @@ class Estimator(Node):
         return f"mean NIS over {self.config.guard_window} samples > {self.config.guard_nis:g}"
 
     # ------------------------------------------------------------ diagnostics
-    def publish_status(self):
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-        c = self.counts
-        new = {k: c[k] - self._reported.get(k, 0) for k in c}
-        self._reported = c
-        rate, nis_mean, comp = stats(self.stamps, self.nis, self.compute)
+    def _filter_level(self, c=None, new=None):
+        """(level, message) of the filter status: the problems since the previous periodic
+        publication (``new``; default: counted now) and the estimate subscribers."""
+        if c is None:
+            c = self.counts
+        if new is None:
+            new = {k: c[k] - self._reported.get(k, 0) for k in c}
+        rate, nis_mean, _ = stats(self.stamps, self.nis, self.compute)
+        return filter_status(c, new, guard=self._guard(), subscribers=max(self._subs, 0),
+                             local=self.local is not None, rate=rate, nis_mean=nis_mean,
+                             estimate_topic=self.pub.topic_name)
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds / 1e9
+
+    def _offer_filter(self, rises_only=False) -> None:
+        """Offer the filter status's level now to the throttle; publish at once when it
+        changed (``rises_only``: only when it rose, the per-sample check: a problem counted
+        since the previous periodic publication keeps its level until the next one)."""
+        if self._subs < 0:
+            self._subs = self.pub.get_subscription_count()
+        level, msg = self._filter_level()
+        if rises_only and level <= self._filter_now:
+            return
+        self._filter_now = level
+        if self.throttle.offer("filter", level, self._now_s(), message=msg):
+            self._publish_filter()
+
+    def check_subscribers(self) -> None:
+        """A detector subscribing or going away changes the filter status's level: at once."""
         subs = self.pub.get_subscription_count()
-        level, msg = filter_status(c, new, guard=self._guard(), subscribers=subs,
-                                   local=self.local is not None, rate=rate, nis_mean=nis_mean,
-                                   estimate_topic=self.pub.topic_name)
-        pairs = status_pairs(self, c, rate, nis_mean, comp, subs)
+        if (subs == 0) != (self._subs == 0) or self._subs < 0:
+            self._subs = subs
+            self._offer_filter()
+        self._subs = subs
+
+    def publish_status(self):
+        """The periodic publication: the worst level since the previous one (rises were
+        published at once), then a new window with the level in force (no problem counted
+        yet; a missing detector is still one)."""
+        c = self.counts
+        if self._subs < 0:
+            self._subs = self.pub.get_subscription_count()
+        t = self._now_s()
+        level, msg = self._filter_level(c)
+        self.throttle.offer("filter", level, t, message=msg)
+        self._publish_filter(c)
+        self._reported = c
+        self._sig = self._problem_sig()
+        level, msg = self._filter_level(c, {k: 0 for k in c})
+        self.throttle.offer("filter", level, t, message=msg)
+        self._filter_now = level
+        self.throttle.roll()
+
+    def _publish_filter(self, c=None):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+        if c is None:
+            c = self.counts
+        rate, nis_mean, comp = stats(self.stamps, self.nis, self.compute)
+        level, msg, episode = self.throttle.report("filter")
+        pairs = status_pairs(self, c, rate, nis_mean, comp, max(self._subs, 0))
+        pairs += [kv for kv in episode if kv[0] in ("level_now", "worst_onset", "worst_end")]
         st = DiagnosticStatus(level=level_bytes(level), name=f"{status_prefix(self)}: filter",
                               hardware_id=self.p["hardware_id"], message=msg, values=key_values(pairs))
         arr = DiagnosticArray()

@@ -1,10 +1,11 @@
 """The estimator node's ``/diagnostics`` status, built from its counters (ROS-free).
 
 ``filter_status`` decides the level and the one-line message: ERROR when the NIS divergence
-guard re-initialised the filter since the last report; WARN for measurements or commands not
-used since the last report (each reason named), or when nothing subscribes to the estimate
+guard re-initialised the filter since the previous periodic report; WARN for measurements or
+commands not used since then (each reason named), or when nothing subscribes to the estimate
 topic (a dead or missing detector: dashboards would otherwise keep its last level); OK
-otherwise. The KeyValues are every counter, the pairing identity (``unaccounted``, 0) and the
+otherwise. The node publishes it through a ``StatusThrottle``: a rise at once, and the worst
+level of the period at the periodic publication. The KeyValues are every counter, the pairing identity (``unaccounted``, 0) and the
 filter statistics.
 """
 from __future__ import annotations
@@ -17,6 +18,10 @@ OK, WARN, ERROR = 0, 1, 2
 PROBLEMS = ("rejected", "out_of_order", "duplicates", "commands_held", "no_command",
             "future_stamps", "stale_stamps", "gaps", "missing_samples", "commands_stale",
             "commands_future")
+
+#: the pairer's counters among them (``rejected`` is the node's own plus the pairer's
+#: ``malformed``)
+PAIRER_PROBLEMS = ("malformed",) + PROBLEMS[1:]
 
 #: the counters published, in order (old names kept for dashboards)
 COUNTERS = ("measurements", "processed", "rejected", "out_of_order", "duplicates",

@@ -350,7 +350,8 @@ DETECTOR_NODE = (
       "(stamp = the estimate's), and STALE while none arrive", expect=_TOPIC),
     S("hardware_id", "str", "industrial_actuator", "`hardware_id` of the statuses", expect=_TOPIC),
     S("diagnostics_period", "float", 1.0, "period of the `/diagnostics` statuses (node clock; each "
-      "carries the worst level since the previous one)", unit="s", min=0.0, min_open=True),
+      "carries the worst level since the previous periodic publication)", unit="s", min=0.0,
+      min_open=True),
     S("stale_timeout", "float", 1.0, "node-clock time without an estimate before the statuses go "
       "STALE", unit="s", min=0.0, min_open=True, live=True),
     S("stale_period", "float", 1.0, "time between repeated STALE messages on `status_topic`", unit="s",
@@ -377,8 +378,9 @@ ESTIMATOR_NODE = (
       "paired with the latest earlier command (held)", unit="s", min=0.0, min_open=True),
     S("time_jump_threshold", "float", 0.5, "a stamp this far before the previous one resets the "
       "filter (looped bag)", unit="s", min=0.0, min_open=True),
-    S("diagnostics_period", "float", 1.0, "time between status messages (steady clock)", unit="s",
-      min=0.0, min_open=True),
+    S("diagnostics_period", "float", 1.0, "period of the `filter` and `input` statuses on "
+      "`/diagnostics` (steady clock; also at once on a level change, each carrying the worst "
+      "level since the previous periodic publication)", unit="s", min=0.0, min_open=True),
     S("stats_window", "int", 100, "samples of the rate/NIS/compute statistics", min=1),
     S("publish_states", "bool", True, "include the states' means/σ in `fdi/estimate` (rotor: false)"),
     S("publish_every", "int", 1, "publish the first and then every k-th estimate (rotor: 4)", min=1),
