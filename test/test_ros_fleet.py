@@ -288,3 +288,97 @@ def test_fleet_node_in_process_diagnostics_and_read_only_parameters(ros_env, tmp
         if n is not None:
             n.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_fleet_node_per_actuator_joint_states_topics(ros_env, tmp_path):
+    """Two actuators on two JointState topics: one subscription per topic, each stream paired
+    and accounted on its own (the second one's measurements lag by 25 samples), each
+    actuator's every sample equal to the offline run of its bag bit for bit, and STALE per
+    topic."""
+    import math
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    import fdi_ros.nodes.fleet as fl
+    from fdi_ros.nodes.cdr import parse_array
+
+    try:
+        da, db = read_actuator_bag(bag_path("set4")), read_actuator_bag(bag_path("set3"))
+    except FileNotFoundError:
+        pytest.skip("shipped bags not present (run 'fdi make-bags')")
+    params = {"actuators": ["a", "b"], "pairing_timeout": 1.0,
+              "a.motor_joint": "m", "a.servo_joint": "s", "a.command.joint": "m",
+              "b.motor_joint": "m2", "b.servo_joint": "s2", "b.command.joint": "m2",
+              "b.joint_states_topic": "gripper/joint_states"}
+    specs = specs_from_params(params)
+    assert [s.joint_states_topic for s in specs] == ["", "gripper/joint_states"]
+    ref = [run(d, s.config, s.make()[1].rules) for s, d in zip(specs, (da, db))]
+    pfile = write_params_file(tmp_path / "f.yaml", {"fleet": params})
+    args = ["--ros-args", "--params-file", str(pfile)]
+    rclpy.init(args=["fleet"] + args)
+    n = None
+    try:
+        n = fl._node_class()(args)
+        n.status_pub, n.diag_pub = _Recorder(), _Recorder()
+        assert [st.topic for st in n.streams] == ["actuator/joint_states", "gripper/joint_states"]
+        assert [[s.name for s in st.fleet.specs] for st in n.streams] == [["a"], ["b"]]
+        subs = sorted(x.topic_name for x in n.subscriptions)
+        assert subs == ["/actuator/joint_states", "/actuator/speed_command", "/gripper/joint_states"]
+        assert n.describe_parameter("b.joint_states_topic").read_only
+
+        def msg(d, k, names, pos, vel):
+            m = JointState()
+            t_ns = d.t0_ns + int(round(d.t[k] * 1e9))
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+            m.name, m.position, m.velocity = names, pos, vel
+            return serialize_message(m)
+        assert da.t0_ns == db.t0_ns and np.array_equal(da.t, db.t)
+        K, LAG = 200, 25
+        nan = math.nan
+        for k in range(K + LAG):
+            if k < K:
+                n.on_command(msg(da, k, ["m2", "m"], [], [float(db.n_ref[k]), float(da.n_ref[k])]))
+                n.on_measurement(msg(da, k, ["s", "m"], [float(da.s_m[k]), nan], [nan, float(da.n_m[k])]))
+            if k >= LAG:
+                j = k - LAG
+                n.streams[1].on_measurement(msg(db, j, ["x", "m2", "s2"], [0.0, nan, float(db.s_m[j])],
+                                                [1.0, float(db.n_m[j]), nan]))
+        got = {"a": [], "b": []}
+        for buf in n.status_pub.got:
+            _, _, sts = parse_array(buf)
+            names = {name.split(" ")[1] for _, name, _, _, _ in sts}
+            assert len(names) == 1, names                    # one stream per message
+            got[names.pop()].append({name: (lv, v) for lv, name, _, _, v in sts})
+        for a, rr in zip(("a", "b"), ref):
+            assert len(got[a]) == K, (a, len(got[a]))
+            for k, by in enumerate(got[a]):
+                for f, label in (("actuator_current", "actuator current"),
+                                 ("position_sensor", "position sensor")):
+                    lv, v = by[f"fleet: {a} {label}"]
+                    i = rr.names.index(rr.params[f])
+                    assert lv == rr.level[f][k], (k, a, f)
+                    assert float(v["estimate"]) == rr.z[k, i], (k, a, f)
+                    assert float(v["sigma"]) == rr.sigma[k, i], (k, a, f)
+        assert max(ref[1].level["position_sensor"]) == 2     # set3's sensor fault, on topic b
+        # pairing and loss accounting per stream
+        for st in n.streams:
+            c = st.stream.pairer.counts
+            assert c["measurements"] == K and c["commands"] == K, (st.topic, c)
+            assert st.fleet.units[0].counts["processed"] == K
+        # STALE per topic: b silent (its last measurement 10 s ago), a not
+        now = n.get_clock().now()
+        n.streams[0].last_rx = now
+        n.streams[1].last_rx = now - Duration(seconds=10)
+        before = len(n.diag_pub.got)
+        n.on_diag_timer()
+        sts = [s for m in n.diag_pub.got[before:] for s in parse_array(m)[2]]
+        stale = {name for lv, name, _, _, _ in sts if lv == 3}
+        assert stale == {"fleet: b actuator current", "fleet: b position sensor", "fleet: b filter"}, sts
+        assert all("on /gripper/joint_states" in m for lv, _, m, _, _ in sts if lv == 3)
+    finally:
+        if n is not None:
+            n.destroy_node()
+        rclpy.try_shutdown()

@@ -3,7 +3,8 @@
 :func:`specs_from_params` turns flat (ROS-style, dotted) parameters into one
 :class:`ActuatorSpec` per name in ``actuators``: which joints give the motor speed n_m
 (``<name>.motor_joint``, its velocity) and the servo position s_m (``<name>.servo_joint``,
-its position), where the speed command n_ref comes from (``<name>.command.*``,
+its position), the JointState topic they come on (``<name>.joint_states_topic``, empty: the
+node's), where the speed command n_ref comes from (``<name>.command.*``,
 :mod:`.commands`), the estimator preset and overrides (``<name>.preset``,
 ``<name>.estimator.*``: the keys of an estimator YAML) and the detector thresholds
 (``<name>.detector_preset``, ``<name>.detector.*``: the keys of a detector YAML), each
@@ -35,7 +36,7 @@ DEFAULT_PRESET = "ekf_nl"
 DEFAULT_ACTUATOR = "actuator"
 #: the keys an actuator section may have (``estimator.*`` and ``detector.*`` are maps)
 ACTUATOR_KEYS = ("motor_joint", "servo_joint", "command", "hardware_id", "preset",
-                 "estimator", "detector_preset", "detector")
+                 "estimator", "detector_preset", "detector", "joint_states_topic")
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
@@ -55,6 +56,7 @@ class ActuatorSpec:
     detector_params: dict           # merged detector parameters (flat)
     preset: str = DEFAULT_PRESET
     detector_preset: str = ""
+    joint_states_topic: str = ""    # "": the node's joint_states_topic
 
     def make(self):
         """A fresh (ParameterEKF, detector) pair of this actuator."""
@@ -205,8 +207,23 @@ def specs_from_params(params: dict) -> list:
             raise FleetConfigError(f"parameter '{a}.detector_preset': expected a detector file "
                                    f"name, got {det_preset!r}")
         det_params, det_preset = _detector_params(a, det_preset, preset, _flat_under(sec, "detector"))
-        specs.append(ActuatorSpec(a, motor, servo, cmd, hw, cfg, det_params, preset, det_preset))
+        topic = sec.get("joint_states_topic", "")
+        if not isinstance(topic, str):
+            raise FleetConfigError(f"parameter '{a}.joint_states_topic': expected a topic name "
+                                   f"(empty: the node's joint_states_topic), got {topic!r}")
+        specs.append(ActuatorSpec(a, motor, servo, cmd, hw, cfg, det_params, preset, det_preset,
+                                  topic))
     return specs
+
+
+def topic_groups(specs, default_topic: str) -> list:
+    """The actuators by JointState topic: ``[(topic, [spec, …])]``, topics in the order of
+    their first actuator, each actuator's ``joint_states_topic`` or ``default_topic``. Each
+    group is one measurement stream: its own :class:`Fleet`, pairing and loss accounting."""
+    groups: dict = {}
+    for s in specs:
+        groups.setdefault(s.joint_states_topic or default_topic, []).append(s)
+    return list(groups.items())
 
 
 @dataclass

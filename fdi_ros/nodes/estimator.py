@@ -65,6 +65,7 @@ class Estimator(Node):
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         self.pub = self.create_publisher(DiagnosticArray, p["estimate_topic"], qos)
+        self._est_topic = self.pub.topic_name
         self.diag_pub = self.create_publisher(DiagnosticArray, p["diagnostics_topic"], 10)
         parse = getattr(self.adapter, "parse", None)    # raw CDR parsed in Python
         if not p["raw_cdr"] and self.adapter.kind != "rotor":
@@ -257,7 +258,7 @@ class Estimator(Node):
         rate, nis_mean, _ = stats(self.stamps, self.nis, self.compute)
         return filter_status(c, new, guard=self._guard(), subscribers=max(self._subs, 0),
                              local=self.local is not None, rate=rate, nis_mean=nis_mean,
-                             estimate_topic=self.pub.topic_name)
+                             estimate_topic=self._est_topic)
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds / 1e9

@@ -1,9 +1,12 @@
-"""The ``fleet`` node: N actuators monitored from one JointState stream in one process.
+"""The ``fleet`` node: N actuators monitored from JointState streams in one process.
 
 A thin adapter around :mod:`fdi_ros.fleet` (docs/FLEET.md). Parameters: ``actuators``
 (names; default one actuator ``actuator`` on the shipped bags' joints), per actuator
 ``<name>.motor_joint`` / ``.servo_joint`` (the joints whose velocity is n_m and whose
-position is s_m), ``<name>.command.type`` (``joint_state``: ``.command.joint``'s velocity in
+position is s_m), ``<name>.joint_states_topic`` (default: the node's
+``joint_states_topic``; one subscription per distinct topic, each topic a stream of its own:
+its actuators' :class:`~fdi_ros.fleet.monitor.Fleet`, pairing, loss accounting, STALE and
+per-sample status message), ``<name>.command.type`` (``joint_state``: ``.command.joint``'s velocity in
 the JointState on ``command_topic``; ``array``: ``.command.index`` in the
 ``std_msgs/Float64MultiArray`` on ``command_array_topic``), ``<name>.hardware_id``,
 ``<name>.preset`` + ``<name>.estimator.*`` (estimator YAML keys) and
@@ -43,13 +46,13 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params
+from ..fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params, topic_groups
 from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
 from ..status_throttle import StatusThrottle
 from .adapters import parse_joint_state
-from ._common import (StartupError, all_params, descriptor, input_subscription, reset_service,
-                      run_node, set_descriptor, status_prefix)
+from ._common import (StartupError, all_params, check_topic_name, descriptor, input_subscription,
+                      reset_service, run_node, set_descriptor, status_prefix)
 from .cdr import encode_array
 
 PROG = "fleet"
@@ -103,6 +106,8 @@ ACTUATOR_TEXT = {
                     "(an index in a Float64MultiArray)",
     "command.joint": "joint whose velocity in the command JointState is n_ref",
     "command.index": "index of n_ref in the Float64MultiArray",
+    "joint_states_topic": "sensor_msgs/JointState topic of the actuator's joints (empty: the "
+                          "node's joint_states_topic)",
     "hardware_id": "hardware_id of the actuator's statuses",
     "preset": "estimator parameter file (config/, e.g. ekf_nl)",
     "detector_preset": "detector parameter file (config/, e.g. detector_ekf_nl)",
@@ -128,6 +133,23 @@ def describe(node, params: dict) -> None:
         set_descriptor(node, name, descriptor(None, text + " (start-up only)", read_only=True))
 
 
+class Stream:
+    """One JointState topic's measurement stream: its actuators' :class:`Fleet`, their
+    pairing (:class:`FleetStream`), throttle and statuses, and its STALE state."""
+
+    def __init__(self, topic, specs, p, prefix):
+        self.topic = topic
+        self.fleet = Fleet(specs)
+        self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
+                                  p["qos_depth"])
+        self.throttle = StatusThrottle(p["diagnostics_period"])
+        self.statuses = FleetStatuses(prefix, self.fleet, self.throttle)
+        # node clock of the latest measurement, read at most every _rx_every s (steady clock)
+        self.last_rx, self.rx_mono = None, -math.inf
+        self.stale = False
+        self.sub = None
+
+
 class FleetNode(Node):
     def __init__(self, argv=None):
         super().__init__("fleet", automatically_declare_parameters_from_overrides=True)
@@ -145,13 +167,16 @@ class FleetNode(Node):
             given = all_params(self, exclude=NODE_PARAMS)
             describe(self, given)
             specs = specs_from_params(given)
-            self.fleet = Fleet(specs)
+            for sp in specs:
+                check_topic_name(self, f"{sp.name}.joint_states_topic", sp.joint_states_topic)
+            prefix = status_prefix(self)
+            self.streams = [Stream(t, g, p, prefix) for t, g in topic_groups(specs, p["joint_states_topic"])]
         except FleetConfigError as e:
             raise StartupError(str(e)) from None
-        self.stream = FleetStream(self.fleet, p["pairing_timeout"], p["time_jump_threshold"],
-                                  p["qos_depth"])
-        self.throttle = StatusThrottle(p["diagnostics_period"])
-        self.statuses = FleetStatuses(status_prefix(self), self.fleet, self.throttle)
+        # the first (with one topic: the only) stream, under the names of the one-topic node
+        s0 = self.streams[0]
+        self.fleet, self.stream, self.throttle, self.statuses = s0.fleet, s0.stream, s0.throttle, s0.statuses
+        self._s0 = s0
         qos = QoSProfile(depth=p["qos_depth"], reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST)
         self.status_pub = self.create_publisher(DiagnosticArray, p["status_topic"], qos)
@@ -161,25 +186,26 @@ class FleetNode(Node):
             m = parse_joint_state(buf)
             return m if m is not None else deserialize_message(bytes(buf), JointState)
         self._js = js
-        cs = self.fleet.commands
         self.cmd_sub = self.arr_sub = None
+        self._js_cmd = [s for s in self.streams if s.fleet.commands.uses_joint_state]
+        self._arr_cmd = [s for s in self.streams if s.fleet.commands.uses_array]
         # input_subscription: QoS overridable (qos_overrides./<topic>.subscription.*), an
         # incompatible publisher or silence for input_timeout makes "<node>: input" WARN
-        if cs.uses_joint_state:
+        if self._js_cmd:
             self.cmd_sub = input_subscription(self, JointState, p["command_topic"], self.on_command,
                                               qos, raw=True)
-        if cs.uses_array:
+        if self._arr_cmd:
             self.arr_sub = input_subscription(self, Float64MultiArray, p["command_array_topic"],
                                               self.on_array, qos)
         # created after the command subscriptions: when a command and the measurement of
         # the same stamp are both waiting, the lean executor takes the command first, so the
         # filters step with their final command (no provisional step to correct)
-        self.meas_sub = input_subscription(self, JointState, p["joint_states_topic"],
-                                           self.on_measurement, qos, raw=True)
-        # node clock of the latest measurement, read at most every _rx_every s (steady clock)
-        self.last_rx, self._rx_mono = None, -math.inf
+        for k, st in enumerate(self.streams):
+            cb = self.on_measurement if k == 0 else (lambda buf, st=st: self._measurement(st, buf))
+            st.on_measurement = cb
+            st.sub = input_subscription(self, JointState, st.topic, cb, qos, raw=True)
+        self.meas_sub = s0.sub
         self._rx_every = min(0.01, p["stale_timeout"] / 10)
-        self.stale = False
         self.n_samples = 0
         self._warned = {}
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -187,11 +213,19 @@ class FleetNode(Node):
         self.create_timer(min(p["diagnostics_period"], p["stale_timeout"]) / 4, self.on_diag_timer)
         reset_service(self, self.on_reset)
         self.executor_kind = p["executor"]
-        self.get_logger().info(
-            f"{self.fleet.n} actuator(s) "
+        self.get_logger().info("; ".join(
+            f"{st.fleet.n} actuator(s) "
             + ", ".join(f"{s.name} (n_m {s.motor_joint}, s_m {s.servo_joint}, n_ref "
-                        f"{s.command.describe()}, {s.preset})" for s in specs)
-            + f" from {p['joint_states_topic']}")
+                        f"{s.command.describe()}, {s.preset})" for s in st.fleet.specs)
+            + f" from {st.topic}" for st in self.streams))
+
+    @property
+    def stale(self) -> bool:
+        return all(st.stale for st in self.streams)
+
+    @property
+    def last_rx(self):
+        return self._s0.last_rx
 
     def _warn(self, key, text, period=2.0):
         now = time.monotonic()
@@ -203,39 +237,56 @@ class FleetNode(Node):
 
     # ------------------------------------------------------------ input
     def on_measurement(self, buf):
+        """A measurement of the first stream (the only one with one topic)."""
+        st = self._s0
         now = time.monotonic()
-        if now - self._rx_mono >= self._rx_every:   # the node clock's now() is costly
-            self.last_rx, self._rx_mono = self.get_clock().now(), now
-        self._handle(self.stream.measurement(self._js(buf), now))
+        if now - st.rx_mono >= self._rx_every:   # the node clock's now() is costly
+            st.last_rx, st.rx_mono = self.get_clock().now(), now
+        self._handle(st.stream.measurement(self._js(buf), now), st)
+
+    def _measurement(self, st, buf):
+        now = time.monotonic()
+        if now - st.rx_mono >= self._rx_every:
+            st.last_rx, st.rx_mono = self.get_clock().now(), now
+        self._handle(st.stream.measurement(self._js(buf), now), st)
 
     def on_command(self, buf):
-        self._handle(self.stream.command(self._js(buf), time.monotonic()))
+        msg, now = self._js(buf), time.monotonic()
+        for st in self._js_cmd:
+            self._handle(st.stream.command(msg, now), st)
 
     def on_array(self, msg):
-        self.stream.array(msg.data)
+        for st in self._arr_cmd:
+            st.stream.array(msg.data)
 
     def on_reset(self, request, response):
         """``~/reset`` (behind ``allow_reset``; logged and shown on /diagnostics by
         ``reset_service``): every filter and detector restarts at the next measurement."""
-        self.stream.reset("service")
+        for st in self.streams:
+            st.stream.reset("service")
+        n = sum(st.fleet.n for st in self.streams)
         response.success = True
-        response.message = (f"every filter and detector of the {self.fleet.n} actuator(s) "
+        response.message = (f"every filter and detector of the {n} actuator(s) "
                             f"restarts at the next measurement")
         return response
 
     def on_pairing_timer(self):
-        self._handle(self.stream.tick(time.monotonic()))
+        now = time.monotonic()
+        for st in self.streams:
+            self._handle(st.stream.tick(now), st)
 
     # ------------------------------------------------------------ output
-    def _handle(self, samples):
-        notes = self.stream.notes
+    def _handle(self, samples, st):
+        notes = st.stream.notes
         if notes:
             for key, text in notes:
-                self._warn(key, text)
+                self._warn(key if len(self.streams) == 1 else f"{st.topic}:{key}",
+                           text if len(self.streams) == 1 else f"{st.topic}: {text}")
             notes.clear()
         if not samples:
             return
-        sample, pub = self.statuses.sample, self.p["publish_status"]
+        sample, pub = st.statuses.sample, self.p["publish_status"]
+        specs = st.fleet.specs
         now_pub = []
         for t_ns, outcomes in samples:
             self.n_samples += 1
@@ -246,13 +297,13 @@ class FleetNode(Node):
                 now_pub += changed
             for oc in outcomes:
                 if oc.statuses is None and oc.level >= ERROR:
-                    self._warn(f"rej{oc.index}", f"{self.fleet.specs[oc.index].name}: {oc.problem}")
-        self.stale = False
+                    self._warn(f"rej{specs[oc.index].name}", f"{specs[oc.index].name}: {oc.problem}")
+        st.stale = False
         if now_pub:
-            self._publish_diag(dict.fromkeys(now_pub))
+            self._publish_diag(dict.fromkeys(now_pub), st)
 
-    def _publish_diag(self, keys):
-        sts = self.statuses.diagnostics(keys)
+    def _publish_diag(self, keys, st):
+        sts = st.statuses.diagnostics(keys)
         if sts:
             now = self.get_clock().now().nanoseconds
             sec, nsec = divmod(now, 1_000_000_000)
@@ -261,19 +312,23 @@ class FleetNode(Node):
     def on_diag_timer(self):
         now = self.get_clock().now()
         ts = now.nanoseconds / 1e9
-        if self.last_rx is None or (now - self.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
-            if not self.stale:
-                self.stale = True
-                text = ("no measurement received yet" if self.last_rx is None else
-                        f"no measurement for {self.p['stale_timeout']:g} s")
-                if self.last_rx is not None:
-                    self.get_logger().warning(f"{text}: statuses STALE")
-                changed = self.statuses.offer_stale(ts, text)
-                if changed:                    # a level change: at once
-                    self._publish_diag(changed)
-        if self.throttle.due(ts):
-            self._publish_diag(self.throttle.keys())
-            self.throttle.roll()
+        many = len(self.streams) > 1
+        for st in self.streams:
+            if st.last_rx is None or (now - st.last_rx).nanoseconds / 1e9 >= self.p["stale_timeout"]:
+                if not st.stale:
+                    st.stale = True
+                    text = ("no measurement received yet" if st.last_rx is None else
+                            f"no measurement for {self.p['stale_timeout']:g} s")
+                    if many:
+                        text += f" on {st.sub.topic_name}"
+                    if st.last_rx is not None:
+                        self.get_logger().warning(f"{text}: statuses STALE")
+                    changed = st.statuses.offer_stale(ts, text)
+                    if changed:                    # a level change: at once
+                        self._publish_diag(changed, st)
+            if st.throttle.due(ts):
+                self._publish_diag(st.throttle.keys(), st)
+                st.throttle.roll()
 
 
 def _node_class():
