@@ -326,8 +326,23 @@ def test_diagnostics_follow_the_throttle():
     ({"actuators": ["a"], "a.estimator.R": [1.0]}, "parameter 'a.estimator': R"),
     ({"actuators": ["a"], "a.detector.position_sensor.C": -1.0}, "parameter 'a.detector': position_sensor.C"),
     ({"actuators": ["a", "b"], "a.hardware_id": "x", "b.hardware_id": "x"}, "parameter 'b.hardware_id'"),
+    ({"actuators": ["a"], "a.joint_states_topic": 3}, "parameter 'a.joint_states_topic': expected a topic"),
 ])
 def test_parameter_errors_name_the_parameter(params, needle):
     with pytest.raises(FleetConfigError) as e:
         specs_from_params(params)
     assert needle in str(e.value), str(e.value)
+
+
+def test_actuators_grouped_by_joint_states_topic():
+    from fdi_ros.fleet.monitor import topic_groups
+
+    specs = specs_from_params({"actuators": ["a", "b", "c", "d"],
+                               "b.joint_states_topic": "left/joint_states",
+                               "c.joint_states_topic": "actuator/joint_states",
+                               "d.joint_states_topic": "left/joint_states"})
+    groups = topic_groups(specs, "actuator/joint_states")
+    assert [(t, [s.name for s in g]) for t, g in groups] == [
+        ("actuator/joint_states", ["a", "c"]), ("left/joint_states", ["b", "d"])]
+    one = topic_groups(specs_from_params({}), "actuator/joint_states")
+    assert [(t, [s.name for s in g]) for t, g in one] == [("actuator/joint_states", ["actuator"])]

@@ -106,8 +106,8 @@ ACTUATOR_TEXT = {
                     "(an index in a Float64MultiArray)",
     "command.joint": "joint whose velocity in the command JointState is n_ref",
     "command.index": "index of n_ref in the Float64MultiArray",
-    "joint_states_topic": "sensor_msgs/JointState topic of the actuator's joints (empty: the "
-                          "node's joint_states_topic)",
+    "joint_states_topic": "sensor_msgs/JointState topic of the actuator's joints (default: the "
+                          "node's joint_states_topic; one subscription and stream per topic)",
     "hardware_id": "hardware_id of the actuator's statuses",
     "preset": "estimator parameter file (config/, e.g. ekf_nl)",
     "detector_preset": "detector parameter file (config/, e.g. detector_ekf_nl)",

@@ -423,6 +423,13 @@ REPLAY_NODE = (
     *[p for p in SCHED if p.name in ("sched_priority", "cpu_affinity")],
 )
 
+#: the fleet node's per-actuator settings described here (the others: docs/FLEET.md)
+FLEET_ACTUATOR = (
+    S("joint_states_topic", "str", "", "`sensor_msgs/JointState` topic of the actuator's joints; "
+      "one subscription per distinct topic, each a stream of its own (pairing, loss accounting, "
+      "STALE, per-sample `fdi/status` message)", default_text="the node's `joint_states_topic`"),
+)
+
 #: the node schemas by node (docs tables, descriptors)
 NODES = {"replay": REPLAY_NODE, "estimator": ESTIMATOR_NODE, "detector": DETECTOR_NODE}
 
@@ -448,6 +455,7 @@ DOC_TABLES = {
     "detector_top": (DETECTOR_TOP, ""),
     "fault_rule": (FAULT_RULE, "<fault>."),
     "joint_rule": (JOINT_RULE, "<fault>."),
+    "fleet_actuator": (FLEET_ACTUATOR, "<actuator>."),
 }
 
 
