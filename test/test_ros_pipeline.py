@@ -116,9 +116,14 @@ class Pipeline:
         self.listener.wait_for(ready, timeout, "estimator and detector to be up and matched")
 
     def replay(self, bag, ns="", rate=10.0, extra=()):
+        # wait_for_pipeline: the estimator's readers must have matched the replay's writers
+        # (matching is per side; a first command sent before that arrives only with the next
+        # heartbeat, after pairing_timeout). Not under sim time: the estimator's reports are
+        # stamped by a clock that stands still until the replay's /clock.
+        pipeline = [] if "use_sim_time:=true" in self.extra else ["-p", "wait_for_pipeline:=true"]
         return NodeProcess("replay", ["-p", f"bag:={bag}", "-p", f"rate:={float(rate)}",
                                       "-p", "wait_for_subscribers:=1", "-p", "progress_period:=0.0",
-                                      *extra] + self.ns_args(ns),
+                                      *pipeline, *extra] + self.ns_args(ns),
                            log_dir=self.tmp, name=f"{ns or 'root'}_replay_{Path(bag).name}")
 
     def collect(self, mark, stamps, ns="", timeout=60.0):

@@ -299,22 +299,28 @@ class Replay:
 
     def _wait_for_pipeline(self) -> bool:
         """``wait_for_pipeline``: hold the first message until an estimator of this namespace
-        reports, in its ``/diagnostics`` status, a consumer of its estimates: a matched
-        subscriber on its estimate topic (``estimate_subscribers`` >= 1) or the composed
-        pair's in-process handoff. Raw CDR taken from a subscription without an executor, as
-        the pacing does; the estimator reports once per ``diagnostics_period``."""
+        reports, on ``/diagnostics``, that the pipeline around it is matched both ways:
+        a consumer of its estimates (``estimate_subscribers`` >= 1 in its filter status, or
+        the composed pair's in-process handoff), and, in its input status, a matched
+        publisher on each of its inputs that this replay publishes (``<topic>.publishers``).
+        Matching is per side: this replay seeing the estimator's subscriptions does not mean
+        the estimator's readers have matched this replay's writers, and a first sample sent
+        before they have arrives only with the writer's next heartbeat. Raw CDR taken from a
+        subscription without an executor, as the pacing does; the estimator reports once per
+        ``diagnostics_period``."""
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import QoSProfile
         from rclpy.serialization import deserialize_message
 
         ns = self.node.get_namespace().strip("/")
         prefix = f"{ns}/" if ns else ""
+        mine = [t.strip("/") for t in self.pubs]
         sub = self.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None,
                                             QoSProfile(depth=100), raw=True)
         log = self.node.get_logger()
-        log.info("waiting until an estimator reports a consumer of its estimates")
+        log.info("waiting until an estimator reports a consumer of its estimates and its inputs matched")
         deadline = time.monotonic() + self.wait_timeout
-        seen = {}
+        seen, consumer, inputs = {}, set(), {}
         try:
             while self._ok():
                 while True:
@@ -326,21 +332,29 @@ class Replay:
                     if info is None:
                         break
                     for st in deserialize_message(info[0], DiagnosticArray).status:
-                        vals = {kv.key: kv.value for kv in st.values}
-                        if "estimate_subscribers" not in vals:
-                            continue
                         name = st.name.lstrip("/")
                         if ns and not name.startswith(prefix):
                             continue
                         if not ns and "/" in name.split(":")[0]:
                             continue
-                        n = vals.get("estimate_subscribers", "0")
-                        seen[name] = n
-                        if (n.isdigit() and int(n) >= 1) or vals.get("intra_process", "").startswith("on"):
-                            return True
+                        node = name.split(":")[0]
+                        vals = {kv.key: kv.value for kv in st.values}
+                        if "estimate_subscribers" in vals:
+                            n = vals.get("estimate_subscribers", "0")
+                            seen[name] = n
+                            if (n.isdigit() and int(n) >= 1) or vals.get("intra_process", "").startswith("on"):
+                                consumer.add(node)
+                        counts = {k[:-len(".publishers")].strip("/"): v for k, v in vals.items()
+                                  if k.endswith(".publishers")}
+                        if counts:
+                            inputs[node] = all(v.isdigit() and int(v) >= 1 for t, v in counts.items()
+                                               if any(t == m or t.endswith("/" + m) for m in mine))
+                            seen[name] = {t: counts[t] for t in counts}
+                    if any(inputs.get(n, False) for n in consumer):
+                        return True
                 if time.monotonic() > deadline:
                     print(f"{PROG}: error: timed out after {self.wait_timeout:g} s waiting for an "
-                          f"estimator to report a consumer of its estimates "
+                          f"estimator to report a consumer of its estimates and its inputs matched "
                           f"({'reports seen: ' + str(seen) if seen else 'no estimator status seen on /diagnostics'})",
                           file=sys.stderr)
                     return False

@@ -405,10 +405,11 @@ REPLAY_NODE = (
       "subscribers are matched on each of `wait_topics`", min=0),
     S("wait_topics", "str_list", ["actuator/joint_states", "actuator/speed_command"],
       "topics the wait applies to (those in the bag)"),
-    S("wait_for_pipeline", "bool", False, "before the first message, also wait until every "
-      "estimator in this namespace reports a consumer of its estimates (its `/diagnostics` "
-      "status: `estimate_subscribers` >= 1 or the pair's in-process handoff), so no estimate "
-      "is lost between estimator and detector"),
+    S("wait_for_pipeline", "bool", False, "before the first message, also wait until an "
+      "estimator in this namespace reports on `/diagnostics` a consumer of its estimates "
+      "(`estimate_subscribers` >= 1 or the pair's in-process handoff) and a matched publisher "
+      "on each of its inputs this replay publishes (`<topic>.publishers` >= 1), so no sample "
+      "is lost at the start between replay, estimator and detector"),
     S("wait_timeout", "float", 30.0, "wait limit, then exit 3", unit="s", min=0.0, min_open=True),
     S("progress_period", "float", 1.0, "time between progress log lines (0 = off)", unit="s", min=0.0),
     S("max_unacked", "int", 0, "flow control (0 = off): after this many messages wait until the "
