@@ -173,24 +173,18 @@ def _threads(opts):
     return opts.threads or os.cpu_count() or 1
 
 
-def identify(segs: list[Segment], prior: ActuatorParams | None = None,
-             opts: Options | None = None, log=None) -> Result:
-    """Identify the soft model's free parameters and the noise levels (module docstring)."""
-    opts = opts or Options()
-    free = list(check_free(opts.free))
-    structural = [n for n in free if n in STRUCTURAL]
-    free = [n for n in free if n not in STRUCTURAL]
-    prior = prior or ActuatorParams()
-    prob = Problem(segs, prior, opts)
-    say = log or (lambda m: None)
-    t_start = time.perf_counter()
-    pool = ThreadPoolExecutor(_threads(opts))
-    values = {n: float(getattr(prob.prior, n)) for n in free}
-    sigma = tuple(float(v) for v in opts.noise0)
-    fixed_out: dict = {}
-    history = []
+class _Fitter:
+    """The three fits of :func:`identify` on one :class:`Problem`: the physical parameters
+    (least squares on the weighted innovations, log-scaled, bounded), the noise levels
+    (maximum likelihood) and the innovation weighting. They share the problem, the options,
+    the thread pool of the finite-difference Jacobian and the log."""
 
-    def fit_physical(names, values, sigma, Linv, max_nfev=None):
+    def __init__(self, prob, opts, pool, say):
+        self.prob, self.opts, self.pool, self.say = prob, opts, pool, say
+
+    def physical(self, names, values, sigma, Linv, max_nfev=None):
+        """Least-squares fit of ``names`` (the others held at ``values``): (values, solution)."""
+        prob, opts = self.prob, self.opts
         p0 = np.array([getattr(prob.prior, n) for n in names], float)
         x0 = np.log(np.array([values[n] for n in names]) / p0)
         lb = np.full(len(names), -math.log(opts.bound_factor))
@@ -228,24 +222,28 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
                     if r is not None:
                         return (r - f0) / step
                 return np.zeros_like(f0)
-            return np.column_stack(list(pool.map(col, range(len(x)))))
+            return np.column_stack(list(self.pool.map(col, range(len(x)))))
 
         sol = least_squares(fun, x0, jac=jac, bounds=(lb, ub), method="trf", x_scale=1.0,
                             ftol=opts.ftol, xtol=1e-4, gtol=1e-8,
                             max_nfev=max_nfev or opts.max_nfev)
-        say(f"  least_squares: {sol.message} nfev {sol.nfev} njev {sol.njev} cost {sol.cost:.6g} "
-            f"x {np.round(sol.x, 3).tolist()}")
+        self.say(f"  least_squares: {sol.message} nfev {sol.nfev} njev {sol.njev} cost {sol.cost:.6g} "
+                 f"x {np.round(sol.x, 3).tolist()}")
         vals = dict(values)
         vals.update({n: float(v) for n, v in zip(names, p0 * np.exp(sol.x))})
         prob.nsub = 0
         return vals, sol
 
-    def fit_noise(values, sigma):
+    def noise(self, values, sigma):
+        """Maximum-likelihood (σ_n, σ_s, σ_d) at the physical ``values``, from ``sigma``."""
+        prob = self.prob
+
         def nll(ls):
             out = prob.run(values, tuple(np.exp(ls)))
             if out is None:
                 return 1e30
             return float(prob.nll_terms(out)[0].sum())
+
         def grad(ls):
             f0 = nll(ls)
             h = 1e-3
@@ -254,76 +252,100 @@ def identify(segs: list[Segment], prior: ActuatorParams | None = None,
                 e = ls.copy()
                 e[i] += h
                 return (nll(e) - f0) / h
-            return f0, np.array(list(pool.map(g, range(len(ls)))))
+            return f0, np.array(list(self.pool.map(g, range(len(ls)))))
 
         res = minimize(grad, np.log(sigma), jac=True, method="L-BFGS-B",
                        bounds=[(math.log(v) - 5, math.log(v) + 5) for v in sigma],
                        options={"ftol": 1e-7, "maxiter": 15})
         return tuple(float(v) for v in np.exp(res.x))
 
-    def weighting(values, sigma):
-        out = prob.run(values, sigma)
+    def weighting(self, values, sigma):
+        """L⁻¹ of the innovations' sample covariance Λ = L Lᵀ (the least-squares weighting)."""
+        out = self.prob.run(values, sigma)
         if out is None:
             raise IdentificationError("the predictor diverges at the prior parameters; check "
                                       "the base estimator's plant values and the recordings' units")
-        r = prob.innovations(out)
-        Lam = np.cov(r.T)
+        Lam = np.cov(self.prob.innovations(out).T)
         return np.linalg.inv(np.linalg.cholesky(Lam))
+
+
+def _unidentifiable(sol, names, opts, say):
+    """The parameters the optimum ``sol`` cannot pin down: {name: reason}, worst first, by
+    the 95 % interval of the log-parameter (weights fixed as in the fit) and by the
+    near-singular directions of the Jacobian."""
+    J = sol.jac
+    m, p = J.shape
+    s2 = 2.0 * sol.cost / max(m - p, 1)
+    U_, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    weak = sv < opts.svd_tol * sv[0]
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        sd = np.full(p, np.inf)
+    say(f"  singular values / largest: {np.array2string(sv / sv[0], precision=2)}; weakest "
+        f"direction {dict(zip(names, np.round(Vt[-1], 2).tolist()))}; "
+        f"sd(log) {np.round(sd, 3).tolist()}")
+    half = np.expm1(1.96 * sd)               # relative upper half-width of the log interval
+    flagged = {}
+    for j, n in enumerate(names):
+        if half[j] > opts.max_rel_ci:
+            flagged[n] = f"95 % interval ±{100 * half[j]:.0f} % (> {100 * opts.max_rel_ci:.0f} %)"
+    for i in np.flatnonzero(weak):
+        j = int(np.argmax(np.abs(Vt[i])))
+        flagged.setdefault(names[j], f"near-singular direction (σ ratio {sv[i] / sv[0]:.1e})")
+    return {n: flagged[n] for n in sorted(flagged, key=lambda n: -half[names.index(n)])}
+
+
+def identify(segs: list[Segment], prior: ActuatorParams | None = None,
+             opts: Options | None = None, log=None) -> Result:
+    """Identify the soft model's free parameters and the noise levels (module docstring)."""
+    opts = opts or Options()
+    free = list(check_free(opts.free))
+    free = [n for n in free if n not in STRUCTURAL]
+    prior = prior or ActuatorParams()
+    prob = Problem(segs, prior, opts)
+    say = log or (lambda m: None)
+    t_start = time.perf_counter()
+    pool = ThreadPoolExecutor(_threads(opts))
+    fit = _Fitter(prob, opts, pool, say)
+    values = {n: float(getattr(prob.prior, n)) for n in free}
+    sigma = tuple(float(v) for v in opts.noise0)
+    fixed_out: dict = {}
+    history = []
 
     names = list(free)
     sol = None
     for rnd in range(4):                       # identifiability rounds
         for it in range(opts.outer):
             if it > 0:
-                sigma = fit_noise(values, sigma)
-            Linv = weighting(values, sigma)
-            values, sol = fit_physical(names, values, sigma, Linv)
+                sigma = fit.noise(values, sigma)
+            Linv = fit.weighting(values, sigma)
+            values, sol = fit.physical(names, values, sigma, Linv)
             history.append({"round": rnd, "outer": it, "cost": float(sol.cost),
                             "nfev": int(sol.nfev), "runs": prob.nfev,
                             "seconds": round(time.perf_counter() - t_start, 2)})
             say(f"round {rnd + 1}.{it + 1}: cost {sol.cost:.6g}, {prob.nfev} predictor runs, "
                 f"{time.perf_counter() - t_start:.1f} s")
-        # identifiability at the optimum (weights fixed as in the fit)
-        J = sol.jac
-        m, p = J.shape
-        s2 = 2.0 * sol.cost / max(m - p, 1)
-        U_, sv, Vt = np.linalg.svd(J, full_matrices=False)
-        weak = sv < opts.svd_tol * sv[0]
-        try:
-            cov = s2 * np.linalg.inv(J.T @ J)
-            sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        except np.linalg.LinAlgError:
-            sd = np.full(p, np.inf)
-        say(f"  singular values / largest: {np.array2string(sv / sv[0], precision=2)}; weakest "
-            f"direction {dict(zip(names, np.round(Vt[-1], 2).tolist()))}; "
-            f"sd(log) {np.round(sd, 3).tolist()}")
-        half = np.expm1(1.96 * sd)               # relative upper half-width of the log interval
-        flagged = {}
-        for j, n in enumerate(names):
-            if half[j] > opts.max_rel_ci:
-                flagged[n] = f"95 % interval ±{100 * half[j]:.0f} % (> {100 * opts.max_rel_ci:.0f} %)"
-        for i in np.flatnonzero(weak):
-            j = int(np.argmax(np.abs(Vt[i])))
-            flagged.setdefault(names[j], f"near-singular direction (σ ratio {sv[i] / sv[0]:.1e})")
+        flagged = _unidentifiable(sol, names, opts, say)
         if not flagged:
             break
-        # hold the worst few at their prior and refit the rest
-        worst = sorted(flagged, key=lambda n: -half[names.index(n)])
-        for n in worst:
-            fixed_out[n] = flagged[n]
+        # hold the flagged ones at their prior and refit the rest
+        for n, why in flagged.items():
+            fixed_out[n] = why
             values[n] = float(getattr(prob.prior, n))
             names.remove(n)
-            say(f"not identifiable from these data: {n} ({flagged[n]}); held at its prior")
+            say(f"not identifiable from these data: {n} ({why}); held at its prior")
         if not names:
             break
     # the noise levels: maximum likelihood given the physical parameters (they set the
     # predictor's gain); then a last, warm-started physical fit with that gain and weighting
-    sigma = fit_noise(values, sigma)
+    sigma = fit.noise(values, sigma)
     say(f"noise levels σ_n, σ_s, σ_d = {tuple(round(v, 6) for v in sigma)}, {prob.nfev} predictor "
         f"runs, {time.perf_counter() - t_start:.1f} s")
     if names:
-        Linv = weighting(values, sigma)
-        values, sol = fit_physical(names, values, sigma, Linv, max_nfev=opts.final_nfev)
+        Linv = fit.weighting(values, sigma)
+        values, sol = fit.physical(names, values, sigma, Linv, max_nfev=opts.final_nfev)
         say(f"final fit: cost {sol.cost:.6g}, {prob.nfev} predictor runs, "
             f"{time.perf_counter() - t_start:.1f} s")
     J = sol.jac if names else np.zeros((1, 0))
