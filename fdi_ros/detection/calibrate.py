@@ -48,23 +48,28 @@ def template_rules(rule: str, settings: dict | None = None) -> list[FaultRule]:
     return out
 
 
-def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
-              warmup: float = 0.1, progress=None) -> tuple[list[FaultRule], dict]:
-    """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen.
-
-    A command gate on a name the estimator does not estimate (EKF-L has no n_f) is removed
-    from the rules, and ``info["notes"]`` says so."""
+def _usable_gates(rules, ekf_cfg):
+    """(rules, notes): a command gate on a name the estimator does not estimate (EKF-L has
+    no n_f) is removed from its rule, and a note says so."""
     from ..estimation.ekf import ParameterEKF
     names = set(ParameterEKF(ekf_cfg).names)
-    notes = []
-    kept = []
+    notes, kept = [], []
     for r in rules:
         if r.step_gate > 0 and r.step_gate_param not in names:
             notes.append(f"{r.fault}: the command gate watches {r.step_gate_param!r}, which "
                          f"{ekf_cfg.preset or 'this estimator'} does not estimate: gate removed")
             r = replace(r, step_gate=0.0, step_gate_param="", step_hold=0)
         kept.append(r)
-    rules = kept
+    return kept, notes
+
+
+def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
+              warmup: float = 0.1, progress=None) -> tuple[list[FaultRule], dict]:
+    """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen.
+
+    A command gate on a name the estimator does not estimate (EKF-L has no n_f) is removed
+    from the rules, and ``info["notes"]`` says so."""
+    rules, notes = _usable_gates(rules, ekf_cfg)
     disabled = [replace(r, C=math.inf, h=math.inf) for r in rules]
     worst = {r.fault: 0.0 for r in rules}
     where = {r.fault: None for r in rules}
@@ -170,17 +175,8 @@ def calibrate_parallel(ekf_cfg, rules: list[FaultRule], fault_free_data, margin:
     """:func:`calibrate` with the runs spread over local cores or a Dask cluster
     (:func:`fdi_ros.tools.common.parallel_map`): the same thresholds, plus per fault the
     samples and effective samples seen (``info["samples"]``, ``info["n_eff"]``)."""
-    from ..estimation.ekf import ParameterEKF
     from ..tools.common import parallel_map
-    names = set(ParameterEKF(ekf_cfg).names)
-    notes, kept = [], []
-    for r in rules:
-        if r.step_gate > 0 and r.step_gate_param not in names:
-            notes.append(f"{r.fault}: the command gate watches {r.step_gate_param!r}, which "
-                         f"{ekf_cfg.preset or 'this estimator'} does not estimate: gate removed")
-            r = replace(r, step_gate=0.0, step_gate_param="", step_hold=0)
-        kept.append(r)
-    rules = kept
+    rules, notes = _usable_gates(rules, ekf_cfg)
     oc = {r.fault: r.on_count for r in rules}
     jobs_ = [(d, ekf_cfg, rules, warmup, oc) for d in fault_free_data]
     per_run = parallel_map(_run_statistics_job, jobs_, scheduler=scheduler, jobs=jobs,
