@@ -8,7 +8,9 @@ seeds 10000+ unless ``--evaluation``):
   measure r = (ℓ_Ql − ℓ_fa)/max(ℓ) (r > 0: the transient says "load", r < 0: "current");
   plus the largest ℓ away from every event (the noise floor). ``--plant soft`` simulates
   the filter's own soft model instead of the complex plant (the matched-model check);
-  ``--params '{"beta": 0}'`` changes the plant's parameters.
+  ``--params '{"beta": 0}'`` changes the plant's parameters; ``--grid PHASE`` moves every
+  load and current-fault step to PHASE (0–1) of its sample interval (0: on a sample instant),
+  where the drawn runs put them anywhere within it.
 * ``--calibrate``: fault-free runs (loads and moves only): the largest ledger statistic
   (the seed's rule: C = 1.1 × that).
 * default: runs with faults, the current alarm ``statistic > C`` scored per episode by
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import time
 from multiprocessing import get_context
@@ -38,7 +41,20 @@ from fdi_ros.sim import shift
 from fdi_ros.tools.common import load_estimator
 
 
-def _sim(setn, seed, dur, purpose, faultfree, plant, params):
+def _on_grid(sc, phase: float):
+    """``sc`` with every load and current-fault onset and end moved to ``phase`` of its
+    sample interval (the sensor ramps and the reference keep their times)."""
+    T = sc.T
+
+    def q(x):
+        return round(math.floor(x / T + 1e-9) * T + phase * T, 9)
+
+    eps = tuple(e if e.kind == "position_sensor" else dataclasses.replace(e, onset=q(e.onset), end=q(e.end))
+                for e in sc.episodes)
+    return dataclasses.replace(sc, episodes=eps)
+
+
+def _sim(setn, seed, dur, purpose, faultfree, plant, params, grid=None):
     kw = dict(purpose=purpose)
     if faultfree:
         kw.update(n_current=(0, 0), n_sensor=(0, 0))
@@ -47,6 +63,8 @@ def _sim(setn, seed, dur, purpose, faultfree, plant, params):
         sc = dataclasses.replace(sc, episodes=tuple(e for e in sc.episodes if e.kind == "load"))
     if plant:
         sc = dataclasses.replace(sc, model=plant)
+    if grid is not None:
+        sc = _on_grid(sc, grid)
     p = None
     if params:
         from fdi_ros.models.actuator import ActuatorParams
@@ -55,8 +73,8 @@ def _sim(setn, seed, dur, purpose, faultfree, plant, params):
 
 
 def _job(a):
-    mode, setn, seed, dur, est, gkw, lkw, C, purpose, plant, params, decide = a
-    sc, sim = _sim(setn, seed, dur, purpose, mode == "calibrate", plant, params)
+    mode, setn, seed, dur, est, gkw, lkw, C, purpose, plant, params, decide, grid = a
+    sc, sim = _sim(setn, seed, dur, purpose, mode == "calibrate", plant, params, grid)
     ekf = ParameterEKF(load_estimator(est))
     glr = InnovationGLR(ekf, GLRConfig(**gkw))
     led = GLRLedger(glr, LedgerConfig(**lkw))
@@ -118,14 +136,18 @@ def main(argv=None) -> int:
     ap.add_argument("--plant", default="", help="simulate this model instead of the complex plant (soft)")
     ap.add_argument("--params", default="", help="plant parameters (JSON), e.g. '{\"beta\": 0}'")
     ap.add_argument("--decide", type=int, default=4, help="--events: samples after the onset sample")
+    ap.add_argument("--grid", type=float, default=None,
+                    help="put every load and current step at this phase (0-1) of its sample interval")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
+    if a.grid is not None and not 0.0 <= a.grid < 1.0:
+        ap.error(f"--grid must be a phase in [0, 1), got {a.grid}")
     mode = "events" if a.events else ("calibrate" if a.calibrate else "score")
     purpose = "evaluation" if a.evaluation else "calibration"
     s0 = 20000 if a.evaluation else 10000
     gkw, lkw = json.loads(a.glr), json.loads(a.ledger)
     params = json.loads(a.params) if a.params else None
-    jobs = [(mode, s, s0 + r, a.duration, a.est, gkw, lkw, a.C, purpose, a.plant, params, a.decide)
+    jobs = [(mode, s, s0 + r, a.duration, a.est, gkw, lkw, a.C, purpose, a.plant, params, a.decide, a.grid)
             for r in range(a.runs) for s in (3, 4)]
     t0 = time.time()
     with get_context("spawn").Pool(a.jobs) as p:

@@ -151,6 +151,19 @@ def test_calibrate_nis_gate_without_rebase_warns(tmp_path, capsys):
     assert out_yaml.exists()
 
 
+@pytest.mark.parametrize("preset,factor", [("ekf_l", 15.0), ("ekf_nl", None)])
+def test_calibrate_marks_the_rigid_model_ambiguous(tmp_path, capsys, preset, factor):
+    """With the default template, a rigid embedded model (EKF-L) gets ``ambiguous_load`` =
+    N·Kq on the current rule; a compliant one (EKF-NL) does not."""
+    out_yaml = tmp_path / "c.yaml"
+    rc, out, err = _cli(capsys, ["calibrate", "--estimator", preset, "--sets", "1", "--seeds", "1",
+                                 "--variants", "0", "--out", str(out_yaml)])
+    assert rc == 0, err
+    sec = yaml.safe_load(out_yaml.read_text())["/**/detector"]["ros__parameters"]["actuator_current"]
+    assert sec.get("ambiguous_load") == factor
+    assert ("cannot tell a load from this fault" in out) == (factor is not None)
+
+
 def test_calibrate_default_output_is_not_the_repository_config(tmp_path, capsys, monkeypatch):
     shipped = (ROOT / "config/detector_ekf_nl.yaml").read_bytes()
     monkeypatch.chdir(tmp_path)

@@ -37,6 +37,20 @@ def rules_from_template(params: dict) -> list[FaultRule]:
     return rules_from_params(d)
 
 
+def mark_ambiguity(rules: list[FaultRule], model) -> list[str]:
+    """On a model whose load and current-fault steps give the same signal (a rigid gear:
+    ``model.rigid_load_factor`` > 0), set ``ambiguous_load`` on every rule of the current
+    fault f_a that lacks it, so its alarms read "actuator current or load: ambiguous" with
+    both candidates. Returns the faults changed (in place)."""
+    k = float(getattr(model, "rigid_load_factor", 0.0))
+    changed = []
+    for r in rules if k > 0 else ():
+        if r.param == "f_a" and r.ambiguous_load <= 0 and r.rule in ("threshold", "load_baseline"):
+            r.ambiguous_load = k
+            changed.append(r.fault)
+    return changed
+
+
 def template_rules(rule: str, settings: dict | None = None) -> list[FaultRule]:
     s = dict(DEFAULT_RULES[rule])
     s.update(settings or {})

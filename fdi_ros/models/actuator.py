@@ -126,6 +126,7 @@ class LinearActuator(_ActuatorBase):
         q = self.params
         J = q.Jm + q.Jl / q.N**2
         self.J = J
+        self.rigid_load_factor = q.N * q.Kq   # −Q_l/(N·Kq) is exactly an f_a (docstring)
         A = np.array([
             [0.0, -1.0, 0.0],
             [q.Kq * q.Kr / (q.taui * J), (-q.Kq * q.Kr - q.bm) / J, 0.0],

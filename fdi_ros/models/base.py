@@ -27,6 +27,10 @@ class StateSpaceModel:
     output_names: tuple[str, ...] = ()
     #: True when ``f`` is differentiable everywhere (required by the EKF).
     smooth: bool = True
+    #: Units of load Q_l whose step gives the same measured signal as a unit step of the
+    #: current fault f_a (N·Kq N·m per A on a rigid gear); 0 where the model's dynamics tell
+    #: the two apart. The detector then reports a current alarm as ambiguous.
+    rigid_load_factor: float = 0.0
 
     @property
     def nx(self) -> int:

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..bagio.actuator_bag import BagError, read_actuator_bag
-from ..detection.calibrate import (calibrate_parallel, detector_yaml, rules_from_template,
-                                   sufficiency, template_rules)
+from ..detection.calibrate import (calibrate_parallel, detector_yaml, mark_ambiguity,
+                                   rules_from_template, sufficiency, template_rules)
 from ..detection.detector import DetectorConfigError
 from ..estimation.config import ConfigError
 from ..paramfile import ParamFileError, bag_path, config_path, load_params
@@ -110,6 +110,11 @@ def main(argv=None) -> int:
     err = check_rules(cfg, rules)
     if err:
         return fail(prog, err)
+    from ..models import build_model
+    for f in mark_ambiguity(rules, build_model(cfg.model, cfg.plant)):
+        print(f"{f}: the embedded model ({cfg.model}) cannot tell a load from this fault; its "
+              f"alarms will read 'ambiguous' with both candidates (ambiguous_load "
+              f"{next(r.ambiguous_load for r in rules if r.fault == f):g} N·m per A)")
     if a.out:
         out = a.out
     else:   # never the shipped config/ by default: the working directory, not overwritten
