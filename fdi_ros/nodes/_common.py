@@ -766,7 +766,6 @@ class NodeMonitor:
     def __init__(self, node):
         import time as _time
 
-        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
 
         self.node = node
