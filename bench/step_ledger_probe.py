@@ -56,12 +56,13 @@ class StepLedger:
 
     def __init__(self, event=1.0, settle=8, decide=3, tau=0.3, T=0.01, sigma0=0.4, rho=0.1,
                  cost_fault=6.0, cost_load=2.0, cost_overlap=4.0, sigma_split=0.7, direction=1,
-                 load_sign=-1, cancel=3, prov_inflate=2.0, histories=8):
+                 load_sign=-1, cancel=3, prov_inflate=2.0, histories=8, sigma_sat=0.0, sat_lead=2):
         self.event, self.settle, self.decide, self.tau, self.T = event, settle, decide, tau, T
         self.sigma0, self.rho, self.sigma_split = sigma0, rho, sigma_split
         self.cost_fault, self.cost_load, self.cost_overlap = cost_fault, cost_load, cost_overlap
         self.direction, self.load_sign, self.cancel = direction, load_sign, cancel
         self.prov_inflate, self.histories = prov_inflate, histories
+        self.sigma_sat, self.sat_lead = sigma_sat, sat_lead
         self.reset()
 
     def reset(self):
@@ -69,9 +70,10 @@ class StepLedger:
         self.ev = None         # the pending event: pre-level m0, samples xs, samples back
         self.hyps = [(0.0, 0.0, 0.0)]   # bookings (cost, L, F), best first
         self.L = self.F = 0.0
+        self.sat_age = 10**9     # samples since the embedded current limit was last reached
 
-    def _sig(self, X, infl):
-        return infl * math.hypot(self.sigma0, self.rho * X)
+    def _sig(self, X, infl, extra=0.0):
+        return infl * math.hypot(self.sigma0, self.rho * X, extra)
 
     def _fault_sign(self, d):
         return self.direction == 0 or d * self.direction > 0
@@ -79,15 +81,16 @@ class StepLedger:
     def _load_sign(self, d):
         return self.load_sign == 0 or d * self.load_sign > 0
 
-    def explanations(self, d, L, F, infl=1.0):
+    def explanations(self, d, L, F, infl=1.0, split=None):
         """(cost, L', F') for every way a step d can follow the booking (L, F)."""
         c, ov = [], self.cost_overlap
+        x = split if (split and split > self.sigma_split) else 0.0   # a step across the limit
         if F:
-            c.append((((d + F) / self._sig(F, infl)) ** 2, L, 0.0))        # the fault ends
+            c.append((((d + F) / self._sig(F, infl, x)) ** 2, L, 0.0))     # the fault ends
         if L:
-            c.append((((d + L) / self._sig(L, infl)) ** 2, 0.0, F))        # the load goes
+            c.append((((d + L) / self._sig(L, infl, x)) ** 2, 0.0, F))     # the load goes
         if F and L:
-            c.append((((d + L + F) / self._sig(math.hypot(L, F), infl)) ** 2, 0.0, 0.0))
+            c.append((((d + L + F) / self._sig(math.hypot(L, F), infl, x)) ** 2, 0.0, 0.0))
         if not F and self._fault_sign(d):
             c.append((self.cost_fault, L, d))                              # a new fault
         if not L and self._load_sign(d):
@@ -98,12 +101,20 @@ class StepLedger:
             c.append((self.cost_load + ov, d + F, 0.0))                    # fault end and a load
         if L and self._load_sign(d):
             c.append((self.cost_load + ov, L + d, F))                      # a second load
+            c.append((self.cost_load + ov, d, F))                          # the booked one had gone
         if F and self._fault_sign(d):
             c.append((self.cost_fault + ov, L, F + d))                     # the fault grows
-        c.append(((d / self.sigma_split) ** 2, L, F))                      # a re-split of the level
+            c.append((self.cost_fault + ov, L, d))                         # the booked one had gone
+        c.append(((d / (split or self.sigma_split)) ** 2, L, F))           # a re-split of the level
         return c
 
-    def update(self, x: float) -> float:
+    def _split(self, ev):
+        """The re-split spread of an event: sigma_sat if the embedded model reached its
+        current limit in it (f_a is not observable through a clipped current), else sigma_split."""
+        return self.sigma_sat if (ev["sat"] and self.sigma_sat > 0) else self.sigma_split
+
+    def update(self, x: float, sat: bool = False) -> float:
+        self.sat_age = 0 if sat else self.sat_age + 1
         if self.m is None:
             self.m = x
             return self.F
@@ -111,9 +122,10 @@ class StepLedger:
             if abs(x - self.m) <= self.event:
                 self.m += min(1.0, self.T / self.tau) * (x - self.m)
                 return self.F
-            self.ev = {"m0": self.m, "xs": [], "back": 0}
+            self.ev = {"m0": self.m, "xs": [], "back": 0, "sat": self.sat_age <= self.sat_lead}
         ev = self.ev
         ev["xs"].append(x)
+        ev["sat"] = ev["sat"] or sat
         xs, m0 = ev["xs"], ev["m0"]
         ev["back"] = ev["back"] + 1 if abs(x - m0) < self.event / 2 else 0
         if ev["back"] >= self.cancel:                      # a transient, not a step
@@ -123,10 +135,10 @@ class StepLedger:
             if len(xs) < self.decide:
                 return self.F
             d = float(np.median(xs[1:])) - m0
-            return min(self.explanations(d, self.L, self.F, self.prov_inflate))[2]
+            return min(self.explanations(d, self.L, self.F, self.prov_inflate, self._split(ev)))[2]
         d = float(np.median(xs[2:])) - m0
         new = sorted((h + c, L1, F1) for h, L0, F0 in self.hyps
-                     for c, L1, F1 in self.explanations(d, L0, F0))
+                     for c, L1, F1 in self.explanations(d, L0, F0, 1.0, self._split(ev)))
         keep, seen = [], set()
         for h in new:
             key = (round(h[1] * 2), round(h[2] * 2))
@@ -174,7 +186,12 @@ def _job(a):
     if faultfree == "levels":
         return _levels(rr.t, rr.series("f_a")[0], sc)
     led = StepLedger(**kw)
-    st = np.array([led.update(float(x)) for x in rr.series("f_a")[0]])
+    q = cfg.plant_params() if hasattr(cfg, "plant_params") else None
+    Kr, taui, imax = 0.1, 0.03, 10.0
+    fa = rr.series("f_a")[0]
+    demand = Kr * (rr.series("n_f")[0] - rr.series("n_m")[0] + rr.series("i2")[0] / taui) + np.maximum(fa, 0.0)
+    sat = np.abs(demand) > imax - 1.0
+    st = np.array([led.update(float(x), bool(s)) for x, s in zip(fa, sat)])
     if faultfree:
         return float(st[rr.t > 0.5].max())
     act = {"actuator_current": st > C, "position_sensor": rr.active["position_sensor"]}
