@@ -1,10 +1,14 @@
 # EKF-NL for continuous operation (issue 15; docs/CONTINUOUS_DESIGN.md): the tuned ekf_nl
 # (soft nonlinear model, 6 states + theta = [f_a, f_s]; its derivation is in ekf_nl.yaml)
-# with one change: no parameter decay (theta_decay [0, 0] instead of the seed's [0.02, 0.01]).
+# with one change: weaker parameter decay (theta_decay [0.002, 0] instead of the seed's
+# [0.02, 0.01]).
 #  - f_a: the seed's decay pulls f_a towards 0 along the direction the data cannot see (the
 #    f_a / integrator-i2 split, ACTUATOR.md): during a load f_a decays while i2 absorbs the
 #    load, and the removal then lifts f_a far above its pre-load level - a current-fault
-#    look-alike.
+#    look-alike. Without any decay the split random-walks by amperes over minutes, and the
+#    load compensation then places the embedded current limit wrongly; 0.002 per sample (a
+#    5 s time constant) keeps that wander smaller and a load of seconds mostly in f_a
+#    (bench/step_ledger_probe.py --levels).
 #  - f_s: the same mechanism on the position. s0 has no process noise, so a held offset
 #    is only explained by f_s; the 1 %/step decay pulls f_s down during the hold and the
 #    filter moves s0/s_l to keep s0 + f_s on the measurement (12 mrad in 0.9 s of a 107 mrad
@@ -24,7 +28,7 @@
     Q2: [0.16, 2.5e-5]
     R: [0.09, 4.2e-6]
     P0: [1.0e-6, 1.0e-6, 1.0e-2, 1.0e-2, 1.0e-8, 1.0e-8, 1.0e-2, 1.0e-6]
-    theta_decay: [0.0, 0.0]
+    theta_decay: [0.002, 0.0]
     sample_time: 0.01
     integrator: rk4
     substeps: 20

@@ -41,6 +41,12 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   decided on its changes; a removal brings θ̂ back nearer to b than to the level the offset
   reached even when θ̂ wandered by more than C during the hold, so the alarm cannot latch,
   and what the removal leaves behind in the f_s / position split is not a new fault.
+- ``steps`` (continuous operation, on a filter with a weak f_a decay): decisions on the steps
+  of θ̂, booked against the open load and fault by several hypotheses
+  (:mod:`fdi_ros.detection.steps`); the statistic is the booked open fault in θ's unit, the
+  alarm is ``direction·F > C``; settings ``event``, ``size_sigma``, ``size_rel``,
+  ``sigma_split``, ``sigma_sat``, ``cost_fault``, ``cost_load``, ``cost_overlap``,
+  ``load_sign``, ``sat_demand``, ``tau`` (the reference level's time constant).
 - ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
   per unit of θ, 0 = off): for a plant where a load step and a current step are the same
   signal (the rigid set 1): an alarm is reported as "actuator current or load: ambiguous"
@@ -79,6 +85,7 @@ from ..params import FAULT_RULE, ParamError
 from ..params import by_name as schema_by_name
 from ..params import check
 from ..params import names as schema_names
+from .steps import StepLedger, demand_at_limit
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
@@ -88,7 +95,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "offset")
+RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "offset", "steps")
 
 
 class DetectorConfigError(ValueError):
@@ -120,6 +127,16 @@ class FaultRule:
     load_clear: float = 0.5    # load_baseline: fraction of load_margin the estimate must rise back to
     ambiguous_load: float = 0.0  # N·m per unit of θ: alarms reported as "current or load: ambiguous"
     clear_fraction: float = 0.5  # offset: in alarm, clear below this fraction of the level reached
+    event: float = 1.0         # steps: a step of θ̂ larger than this opens an event [param units]
+    size_sigma: float = 0.4    # steps: spread of a known size (absolute part) [param units]
+    size_rel: float = 0.1      # steps: spread of a known size (relative part)
+    sigma_split: float = 0.7   # steps: spread of a re-split of the level [param units]
+    sigma_sat: float = 0.0     # steps: the same across the embedded current limit (0 = as sigma_split)
+    cost_fault: float = 6.0    # steps: cost of a new fault (χ² units)
+    cost_load: float = 2.0     # steps: cost of a new load
+    cost_overlap: float = 4.0  # steps: extra cost of two changes at once
+    load_sign: int = -1        # steps: sign of a load's step of θ̂ (−1: Q_l > 0 lowers f_a; 0 either)
+    sat_demand: tuple = ()     # steps: [Kr, taui, limit] of the embedded drive demand (empty = off)
 
     @classmethod
     def from_dict(cls, fault: str, d: dict) -> "FaultRule":
@@ -135,7 +152,7 @@ class FaultRule:
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
         schema = schema_by_name(FAULT_RULE)
-        if rule in ("threshold", "rebase", "load_baseline", "level", "offset") and "C" not in d:
+        if rule in ("threshold", "rebase", "load_baseline", "level", "offset", "steps") and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, _lo=None, default_v=None, _integer=False):
@@ -171,7 +188,21 @@ class FaultRule:
                    step_hold=num("step_hold", 0, 0, True),
                    load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
                    ambiguous_load=num("ambiguous_load", 0.0, 0.0),
-                   clear_fraction=num("clear_fraction"))
+                   clear_fraction=num("clear_fraction"), event=num("event"),
+                   size_sigma=num("size_sigma"), size_rel=num("size_rel"),
+                   sigma_split=num("sigma_split"), sigma_sat=num("sigma_sat"),
+                   cost_fault=num("cost_fault"), cost_load=num("cost_load"),
+                   cost_overlap=num("cost_overlap"), load_sign=num("load_sign"),
+                   sat_demand=_sat_demand(fault, num("sat_demand")))
+
+
+def _sat_demand(fault: str, v) -> tuple:
+    v = tuple(float(x) for x in v)
+    if v and (len(v) != 3 or not all(math.isfinite(x) and x > 0 for x in v)):
+        raise DetectorConfigError(f"{fault}.sat_demand: expected [] or three positive numbers "
+                                  f"[Kr, taui, limit] (the drive's PI gain, integral time and "
+                                  f"current limit), got {list(v)!r}")
+    return v
 
 
 def setting_number(fault: str, d: dict, name: str, lo, default, integer: bool = False):
@@ -226,6 +257,7 @@ class _State:
     gate_prev: float | None = None
     load: bool = False
     peak: float = 0.0          # offset: the largest statistic since the alarm started
+    ledger: object = None      # steps: the StepLedger
 
 
 class Detector:
@@ -284,6 +316,11 @@ class Detector:
                 stat, thr = (abs(dv) if r.direction == 0 else r.direction * dv), r.C
             elif r.rule == "offset":
                 stat, thr = offset_step(st, r, t, mean)
+            elif r.rule == "steps":
+                if st.ledger is None:
+                    st.ledger = StepLedger()
+                f = st.ledger.update(r, t, mean, demand_at_limit(r, estimates))
+                stat, thr = (abs(f) if r.direction == 0 else r.direction * f), r.C
             elif r.rule == "threshold":
                 stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
             else:
@@ -311,6 +348,9 @@ class Detector:
             if r.rule == "offset":
                 offset_after(st, mean, ended)
             values = {}
+            if r.rule == "steps":
+                values = {"booked_load": st.ledger.load, "booked_fault": st.ledger.fault,
+                          "evidence": st.ledger.evidence}
             if st.active and r.ambiguous_load > 0:
                 # a load step and a current step are the same signal here: say so
                 level = WARN

@@ -85,7 +85,8 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
     batch = ekf.run_arrays(t, Y, U)
     if batch is not None:
         z[:], sg[:], nis[:] = batch[0], batch[1], batch[2]
-        wanted = {r.param for r in rules} | {r.step_gate_param for r in rules if r.step_gate > 0}
+        wanted = ({r.param for r in rules} | {r.step_gate_param for r in rules if r.step_gate > 0}
+                  | {n for r in rules if r.rule == "steps" and r.sat_demand for n in ("n_f", "n_m", "i2")})
         cols = [(nm, i) for i, nm in enumerate(ekf.names) if nm in wanted]
         for k in range(K):
             zk, sk = z[k], sg[k]

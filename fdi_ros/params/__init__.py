@@ -261,7 +261,7 @@ FAULT_RULE = (
     S("label", "str", "", "human name in the status name and messages", default_text="by fault"),
     S("unit", "str", "", "unit of the parameter (messages)", default_text="by fault"),
     S("rule", "str", "threshold", "decision rule",
-      choices=("threshold", "cusum", "rebase", "load_baseline", "level", "offset"), live=True),
+      choices=("threshold", "cusum", "rebase", "load_baseline", "level", "offset", "steps"), live=True),
     S("C", "float", REQUIRED, "threshold multiplier: alarm while the statistic > C (C·σ on θ̂; "
       "load_baseline: in the parameter's unit)", min=0.0, live=True,
       default_text="required (threshold, rebase, load_baseline)"),
@@ -299,6 +299,23 @@ FAULT_RULE = (
       "fraction of the largest value it reached (and below C) to clear; the baseline is then "
       "re-set to the estimate", min=0.0, max=1.0, live=True,
       expect="a fraction in [0, 1] of the level the alarm reached"),
+    S("event", "float", 1.0, "steps: a step of the estimate larger than this opens an event "
+      "(parameter's unit)", min=0.0, live=True),
+    S("size_sigma", "float", 0.4, "steps: spread of a known size, absolute part (parameter's unit)",
+      min=0.0, live=True),
+    S("size_rel", "float", 0.1, "steps: spread of a known size, relative part", min=0.0, live=True),
+    S("sigma_split", "float", 0.7, "steps: spread of a re-split of the level (parameter's unit)",
+      min=0.0, live=True),
+    S("sigma_sat", "float", 0.0, "steps: the same for a step across the embedded current limit "
+      "(0 = sigma_split)", min=0.0, live=True),
+    S("cost_fault", "float", 6.0, "steps: cost of a new fault (χ² units)", min=0.0, live=True),
+    S("cost_load", "float", 2.0, "steps: cost of a new load (χ² units)", min=0.0, live=True),
+    S("cost_overlap", "float", 4.0, "steps: extra cost of two changes at once", min=0.0, live=True),
+    S("load_sign", "int", -1, "steps: sign of a load's step of the estimate (−1: Q_l > 0 lowers "
+      "f_a; 0 either)", choices=(-1, 0, 1), live=True),
+    S("sat_demand", "float_list", [], "steps: [Kr, taui, limit]: the embedded drive demand "
+      "Kr·(n_f − n_m + i2/taui) + max(f_a, 0) at the limit marks a step as a re-split ([] = off)",
+      live=True),
 )
 
 JOINT_RULE = (

@@ -1,0 +1,178 @@
+"""The ``steps`` rule: decisions on the steps of a fault parameter, booked against open loads.
+
+In continuous operation the level of f̂_a is not a fault's signature: only the sum of the
+current fault and the load (current-equivalent) is observable, and the split between f̂_a and
+the velocity integrator wanders (ACTUATOR.md, last section). Its *steps* are measured to a few
+tenths of an ampere. This rule follows f̂_a through its steps and keeps a small set of
+*bookings*: which load L and which fault F are open, each as the step of θ̂ it made.
+
+* **Events.** An event starts when θ̂ leaves its reference level m (an exponential average
+  with time constant ``tau`` while quiet) by more than ``event``; it is a transient, and
+  cancelled, if θ̂ comes back within event/2 for ``CANCEL`` samples; it settles after
+  ``SETTLE`` samples with the step d = median(θ̂ over samples 3…SETTLE) − m.
+* **Explanations** of a settled step d after a booking (L, F), each with a cost (a negative
+  log-likelihood, χ² units): the end of the open fault, ((d + F)/σ(F))², σ(X) =
+  √(size_sigma² + (size_rel·X)²); the removal of the open load, ((d + L)/σ(L))²; both; a new
+  fault of sign ``direction``, ``cost_fault``; a new load of sign ``load_sign``,
+  ``cost_load``; a removal or fault end with a new one at once, a second load or a larger
+  fault, or one that replaces the booked one unseen (these plus ``cost_overlap``); or a
+  re-split of the level, (d/sigma_split)².
+* **Bookings.** The ``HISTORIES`` cheapest are kept after each settled step (multiple
+  hypotheses), so a label that a later step contradicts is revised.
+* **The current limit.** While the embedded model's drive demand
+  ``Kr·(n_f − n_m + i2/τi) + max(f_a, 0)`` (``sat_demand`` = [Kr, τi, limit]) is at the
+  limit, f_a is not observable through the clipped current and the filter re-splits f̂_a
+  and i2. A step that starts within ``SAT_LEAD`` samples of such a sample is then a re-split
+  with spread ``sigma_sat``, and its known-size explanations get that spread too.
+* **Early decision.** From ``DECIDE`` samples into an event the best booking is extended with
+  the provisional step (known-size spreads × ``PROV_INFLATE``), so an alarm can start 3–4
+  samples after the onset and clear as soon after the end.
+
+The statistic is the open fault of the best booking, ``direction``·F, in θ's unit; the rule
+alarms above C. ``evidence`` is the cost of the best booking without an open fault minus that
+of the best with one (> 0: a fault is the better explanation). ROS-free.
+"""
+from __future__ import annotations
+
+import math
+
+SETTLE = 8          # samples after an event's start at which its step is settled
+DECIDE = 3          # samples after which a pending step is decided provisionally
+CANCEL = 3          # samples back within event/2 that make an event a transient
+HISTORIES = 8       # bookings kept
+PROV_INFLATE = 2.0  # spread factor of a provisional step's known-size explanations
+SAT_LEAD = 2        # samples a limit sample may precede an event and still mark it
+
+
+def _median(v):
+    s = sorted(v)
+    n = len(s)
+    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
+class StepLedger:
+    """The per-fault state of the ``steps`` rule; settings are read from the rule at each
+    sample, so a live change applies from the next one."""
+
+    def __init__(self):
+        self.m = None                  # reference level while quiet
+        self.ev = None                 # pending event: m0, samples, back count, limit flag
+        self.hyps = [(0.0, 0.0, 0.0)]  # bookings (cost, L, F), cheapest first
+        self.sat_age = 1 << 30         # samples since the embedded limit was last reached
+        self.t_last = None
+        self.evidence = 0.0
+
+    @property
+    def load(self) -> float:
+        return self.hyps[0][1]
+
+    @property
+    def fault(self) -> float:
+        return self.hyps[0][2]
+
+    # ------------------------------------------------------------ explanations
+    @staticmethod
+    def explanations(r, d, L, F, infl=1.0, sat=False):
+        """(cost, L', F') for every way the step d can follow the booking (L, F) under the
+        rule settings r (module docstring)."""
+        extra = r.sigma_sat if sat else 0.0
+
+        def sig(X):
+            return infl * math.hypot(r.size_sigma, r.size_rel * X, extra)
+
+        def fault_sign(v):
+            return r.direction == 0 or v * r.direction > 0
+
+        def load_sign(v):
+            return r.load_sign == 0 or v * r.load_sign > 0
+
+        c, ov = [], r.cost_overlap
+        if F:
+            c.append((((d + F) / sig(F)) ** 2, L, 0.0))                   # the fault ends
+        if L:
+            c.append((((d + L) / sig(L)) ** 2, 0.0, F))                   # the load goes
+        if F and L:
+            c.append((((d + L + F) / sig(math.hypot(L, F))) ** 2, 0.0, 0.0))
+        if not F and fault_sign(d):
+            c.append((r.cost_fault, L, d))                                # a new fault
+        if not L and load_sign(d):
+            c.append((r.cost_load, d, F))                                 # a new load
+        if L and not F and fault_sign(d + L) and abs(d + L) > r.event:
+            c.append((r.cost_fault + ov, 0.0, d + L))                     # removal and a fault
+        if F and not L and load_sign(d + F) and abs(d + F) > r.event:
+            c.append((r.cost_load + ov, d + F, 0.0))                      # fault end and a load
+        if L and load_sign(d):
+            c.append((r.cost_load + ov, L + d, F))                        # a second load
+            c.append((r.cost_load + ov, d, F))                            # the booked one had gone
+        if F and fault_sign(d):
+            c.append((r.cost_fault + ov, L, F + d))                       # a larger fault
+            c.append((r.cost_fault + ov, L, d))                           # the booked one had gone
+        split = r.sigma_sat if (sat and r.sigma_sat > r.sigma_split) else r.sigma_split
+        c.append(((d / split) ** 2, L, F))                                # a re-split of the level
+        return c
+
+    # ------------------------------------------------------------ one sample
+    def update(self, r, t: float, x: float, sat: bool) -> float:
+        """One estimate θ̂ = x at time t (``sat``: the embedded model is at its current
+        limit); returns the open fault F of the best booking (provisional while a step is
+        pending)."""
+        self.sat_age = 0 if sat else self.sat_age + 1
+        dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
+        self.t_last = t
+        if self.m is None:
+            self.m = x
+            return self.fault
+        if self.ev is None:
+            if abs(x - self.m) <= r.event:
+                if r.tau > 0:
+                    self.m += min(1.0, dt / r.tau) * (x - self.m)
+                return self.fault
+            self.ev = {"m0": self.m, "xs": [], "back": 0, "sat": self.sat_age <= SAT_LEAD}
+        ev = self.ev
+        ev["xs"].append(x)
+        ev["sat"] = ev["sat"] or sat
+        xs, m0 = ev["xs"], ev["m0"]
+        ev["back"] = ev["back"] + 1 if abs(x - m0) < r.event / 2 else 0
+        if ev["back"] >= CANCEL:                                  # a transient, not a step
+            self.ev, self.m = None, sum(xs[-CANCEL:]) / CANCEL
+            return self.fault
+        if len(xs) < SETTLE:
+            if len(xs) < DECIDE:
+                return self.fault
+            d = _median(xs[1:]) - m0
+            _, L, F = self.hyps[0]
+            return min(self.explanations(r, d, L, F, PROV_INFLATE, ev["sat"]))[2]
+        d = _median(xs[2:]) - m0
+        new = sorted((h + c, L1, F1) for h, L0, F0 in self.hyps
+                     for c, L1, F1 in self.explanations(r, d, L0, F0, 1.0, ev["sat"]))
+        keep, seen = [], set()
+        for h in new:
+            key = (round(h[1] * 2), round(h[2] * 2))
+            if key not in seen:
+                seen.add(key)
+                keep.append(h)
+                if len(keep) >= HISTORIES:
+                    break
+        best = keep[0][0]
+        self.hyps = [(h - best, L1, F1) for h, L1, F1 in keep]
+        without = min((h for h, _, F1 in self.hyps if not F1), default=1e3)
+        with_f = min((h for h, _, F1 in self.hyps if F1), default=1e3)
+        self.evidence = max(-1e3, min(1e3, without - with_f))
+        self.m, self.ev = _median(xs[-4:]), None
+        return self.fault
+
+
+def demand_at_limit(r, estimates: dict) -> bool:
+    """Whether the embedded model's drive demand ``Kr·(n_f − n_m + i2/τi) + max(f_a, 0)``
+    (``r.sat_demand`` = [Kr, τi, limit]) is at or beyond the limit; False without the setting
+    or the estimates."""
+    if len(r.sat_demand) != 3:
+        return False
+    kr, taui, lim = r.sat_demand
+    try:
+        nf, nm, i2 = (estimates[k][0] for k in ("n_f", "n_m", "i2"))
+    except KeyError:
+        return False
+    fa = estimates.get(r.param, (0.0, 0.0))[0]
+    v = kr * (nf - nm + i2 / taui) + max(fa, 0.0)
+    return math.isfinite(v) and abs(v) >= lim
