@@ -30,11 +30,12 @@
       event: 1.0
       size_sigma: 0.4
       size_rel: 0.1
-      sigma_split: 0.7
+      sigma_split: 0.5
       sigma_sat: 3.0
       cost_fault: 6.0
       cost_load: 2.0
       cost_overlap: 4.0
+      cost_open: 0.3
       sat_demand: [0.1, 0.03, 9.0]
       on_count: 1
       off_count: 1

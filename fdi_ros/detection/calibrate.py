@@ -134,7 +134,8 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
         if r.rule == "steps":
             sec.update(tau=r.tau, event=r.event, size_sigma=r.size_sigma, size_rel=r.size_rel,
                        sigma_split=r.sigma_split, sigma_sat=r.sigma_sat, cost_fault=r.cost_fault,
-                       cost_load=r.cost_load, cost_overlap=r.cost_overlap, load_sign=r.load_sign,
+                       cost_load=r.cost_load, cost_overlap=r.cost_overlap, cost_open=r.cost_open,
+                       load_sign=r.load_sign,
                        sat_demand=list(r.sat_demand))
         if r.ambiguous_load > 0:
             sec["ambiguous_load"] = r.ambiguous_load

@@ -45,7 +45,7 @@ current, ``f_s`` for the position sensor) through its normalised estimate
   of θ̂, booked against the open load and fault by several hypotheses
   (:mod:`fdi_ros.detection.steps`); the statistic is the booked open fault in θ's unit, the
   alarm is ``direction·F > C``; settings ``event``, ``size_sigma``, ``size_rel``,
-  ``sigma_split``, ``sigma_sat``, ``cost_fault``, ``cost_load``, ``cost_overlap``,
+  ``sigma_split``, ``sigma_sat``, ``cost_fault``, ``cost_load``, ``cost_overlap``, ``cost_open``,
   ``load_sign``, ``sat_demand``, ``tau`` (the reference level's time constant).
 - ``ambiguous_load`` (``threshold``, ``load_baseline``; the factor N·Kq in N·m
   per unit of θ, 0 = off): for a plant where a load step and a current step are the same
@@ -135,6 +135,7 @@ class FaultRule:
     cost_fault: float = 6.0    # steps: cost of a new fault (χ² units)
     cost_load: float = 2.0     # steps: cost of a new load
     cost_overlap: float = 4.0  # steps: extra cost of two changes at once
+    cost_open: float = 0.0     # steps: cost per second of each open load or fault
     load_sign: int = -1        # steps: sign of a load's step of θ̂ (−1: Q_l > 0 lowers f_a; 0 either)
     sat_demand: tuple = ()     # steps: [Kr, taui, limit] of the embedded drive demand (empty = off)
 
@@ -192,7 +193,8 @@ class FaultRule:
                    size_sigma=num("size_sigma"), size_rel=num("size_rel"),
                    sigma_split=num("sigma_split"), sigma_sat=num("sigma_sat"),
                    cost_fault=num("cost_fault"), cost_load=num("cost_load"),
-                   cost_overlap=num("cost_overlap"), load_sign=num("load_sign"),
+                   cost_overlap=num("cost_overlap"), cost_open=num("cost_open"),
+                   load_sign=num("load_sign"),
                    sat_demand=_sat_demand(fault, num("sat_demand")))
 
 

@@ -24,6 +24,9 @@ tenths of an ampere. This rule follows f̂_a through its steps and keeps a small
   limit, f_a is not observable through the clipped current and the filter re-splits f̂_a
   and i2. A step that starts within ``SAT_LEAD`` samples of such a sample is then a re-split
   with spread ``sigma_sat``, and its known-size explanations get that spread too.
+* **Open items end.** Every open load and fault costs ``cost_open`` per second in each
+  booking, so between steps a booking that keeps more open than another explaining the
+  same steps falls behind it, and a wrongly booked fault does not latch.
 * **Early decision.** From ``DECIDE`` samples into an event the best booking is extended with
   the provisional step (known-size spreads × ``PROV_INFLATE``), so an alarm can start 3–4
   samples after the onset and clear as soon after the end.
@@ -119,6 +122,12 @@ class StepLedger:
         self.sat_age = 0 if sat else self.sat_age + 1
         dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
         self.t_last = t
+        if dt > 0 and r.cost_open > 0 and len(self.hyps) > 1:
+            # open loads and faults end at some rate: each costs cost_open per second, so a
+            # booking that keeps more open than the data need falls behind its alternatives
+            c = r.cost_open * dt
+            hy = sorted((h + c * ((L != 0.0) + (F != 0.0)), L, F) for h, L, F in self.hyps)
+            self.hyps = [(h - hy[0][0], L, F) for h, L, F in hy]
         if self.m is None:
             self.m = x
             return self.fault
@@ -139,7 +148,7 @@ class StepLedger:
         if len(xs) < SETTLE:
             if len(xs) < DECIDE:
                 return self.fault
-            d = _median(xs[1:]) - m0
+            d = xs[-1] - m0                      # the filter converges: the latest is nearest
             _, L, F = self.hyps[0]
             return min(self.explanations(r, d, L, F, PROV_INFLATE, ev["sat"]))[2]
         d = _median(xs[2:]) - m0
