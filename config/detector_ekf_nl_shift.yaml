@@ -37,7 +37,7 @@
       cost_overlap: 4.0
       cost_open: 0.3
       sat_demand: [0.1, 0.03, 9.0]
-      on_count: 1
+      on_count: 2
       off_count: 1
       warn_fraction: 0.8
       warmup: 0.1

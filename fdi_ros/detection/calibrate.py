@@ -110,7 +110,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
     for r in rules:
         sec = {"param": r.param, "label": r.label, "unit": r.unit, "rule": r.rule,
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
-        if r.rule in ("threshold", "rebase", "load_baseline", "level", "offset"):
+        if r.rule in ("threshold", "rebase", "load_baseline", "level", "offset", "steps"):
             sec["C"] = round(float(r.C), 4)
         sec["direction"] = r.direction
         sec["hold"] = r.hold

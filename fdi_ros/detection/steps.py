@@ -43,7 +43,7 @@ SETTLE = 8          # samples after an event's start at which its step is settle
 DECIDE = 3          # samples after which a pending step is decided provisionally
 CANCEL = 3          # samples back within event/2 that make an event a transient
 HISTORIES = 8       # bookings kept
-PROV_INFLATE = 2.0  # spread factor of a provisional step's known-size explanations
+PROV_INFLATE = 1.0  # spread factor of a provisional step's known-size explanations (1: as settled)
 SAT_LEAD = 2        # samples a limit sample may precede an event and still mark it
 
 
