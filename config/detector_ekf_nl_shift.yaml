@@ -9,7 +9,7 @@
 # reached), and b is then re-set to f_s (sigma(f_s) grows without bound on ekf_nl_shift, so
 # a C*sigma bound cannot be used; f_s is decided on its changes).
 # Sensor C: the largest fault-free statistic over the calibration shift runs x 1.1
-# (6.43 mrad over 40 runs x 300 s, seeds 10000-10009, sets 3 and 4, without faults and
+# (7.87 mrad over 40 runs x 300 s, seeds 10000-10009, sets 3 and 4, without faults and
 # with current faults only: bench/sensor_offset_probe.py --calibrate; docs/CONTINUOUS_DESIGN.md).
 /**/detector:
   ros__parameters:
@@ -49,7 +49,7 @@
       tau: 1.0
       clear_fraction: 0.5
       direction: 0
-      C: 0.0071
+      C: 0.0087
       on_count: 2
       off_count: 2
       warn_fraction: 0.8
