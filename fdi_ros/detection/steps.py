@@ -60,7 +60,7 @@ class StepLedger:
     def __init__(self):
         self.m = None                  # reference level while quiet
         self.ev = None                 # pending event: m0, samples, back count, limit flag
-        self.hyps = [(0.0, 0.0, 0.0)]  # bookings (cost, L, F), cheapest first
+        self.hyps = [(0.0, 0.0, 0.0, 0.0, 0.0)]  # bookings (cost, L, F, uL, uF), cheapest first
         self.sat_age = 1 << 30         # samples since the embedded limit was last reached
         self.t_last = None
         self.evidence = 0.0
@@ -75,13 +75,15 @@ class StepLedger:
 
     # ------------------------------------------------------------ explanations
     @staticmethod
-    def explanations(r, d, L, F, infl=1.0, sat=False):
-        """(cost, L', F') for every way the step d can follow the booking (L, F) under the
-        rule settings r (module docstring)."""
+    def explanations(r, d, book, infl=1.0, sat=False):
+        """(cost, L', F', uL', uF') for every way the step d can follow the booking
+        ``book`` = (L, F, uL, uF) under the rule settings r (module docstring). uL, uF: the
+        extra spread of a booked size that was measured across the current limit."""
+        L, F, uL, uF = book
         extra = r.sigma_sat if sat else 0.0
 
-        def sig(X):
-            return infl * math.hypot(r.size_sigma, r.size_rel * X, extra)
+        def sig(X, u):
+            return infl * math.hypot(r.size_sigma, r.size_rel * X, extra, u)
 
         def fault_sign(v):
             return r.direction == 0 or v * r.direction > 0
@@ -89,29 +91,30 @@ class StepLedger:
         def load_sign(v):
             return r.load_sign == 0 or v * r.load_sign > 0
 
-        c, ov = [], r.cost_overlap
+        c, ov, e = [], r.cost_overlap, extra
         if F:
-            c.append((((d + F) / sig(F)) ** 2, L, 0.0))                   # the fault ends
+            c.append((((d + F) / sig(F, uF)) ** 2, L, 0.0, uL, 0.0))     # the fault ends
         if L:
-            c.append((((d + L) / sig(L)) ** 2, 0.0, F))                   # the load goes
+            c.append((((d + L) / sig(L, uL)) ** 2, 0.0, F, 0.0, uF))     # the load goes
         if F and L:
-            c.append((((d + L + F) / sig(math.hypot(L, F))) ** 2, 0.0, 0.0))
+            c.append((((d + L + F) / sig(math.hypot(L, F), math.hypot(uL, uF))) ** 2,
+                      0.0, 0.0, 0.0, 0.0))                                 # both
         if not F and fault_sign(d):
-            c.append((r.cost_fault, L, d))                                # a new fault
+            c.append((r.cost_fault, L, d, uL, e))                          # a new fault
         if not L and load_sign(d):
-            c.append((r.cost_load, d, F))                                 # a new load
+            c.append((r.cost_load, d, F, e, uF))                           # a new load
         if L and not F and fault_sign(d + L) and abs(d + L) > r.event:
-            c.append((r.cost_fault + ov, 0.0, d + L))                     # removal and a fault
+            c.append((r.cost_fault + ov, 0.0, d + L, 0.0, math.hypot(uL, e)))  # removal and a fault
         if F and not L and load_sign(d + F) and abs(d + F) > r.event:
-            c.append((r.cost_load + ov, d + F, 0.0))                      # fault end and a load
+            c.append((r.cost_load + ov, d + F, 0.0, math.hypot(uF, e), 0.0))  # fault end and a load
         if L and load_sign(d):
-            c.append((r.cost_load + ov, L + d, F))                        # a second load
-            c.append((r.cost_load + ov, d, F))                            # the booked one had gone
+            c.append((r.cost_load + ov, L + d, F, math.hypot(uL, e), uF))  # a second load
+            c.append((r.cost_load + ov, d, F, e, uF))                      # the booked one had gone
         if F and fault_sign(d):
-            c.append((r.cost_fault + ov, L, F + d))                       # a larger fault
-            c.append((r.cost_fault + ov, L, d))                           # the booked one had gone
+            c.append((r.cost_fault + ov, L, F + d, uL, math.hypot(uF, e)))  # a larger fault
+            c.append((r.cost_fault + ov, L, d, uL, e))                     # the booked one had gone
         split = r.sigma_sat if (sat and r.sigma_sat > r.sigma_split) else r.sigma_split
-        c.append(((d / split) ** 2, L, F))                                # a re-split of the level
+        c.append(((d / split) ** 2, L, F, uL, uF))                         # a re-split of the level
         return c
 
     # ------------------------------------------------------------ one sample
@@ -126,8 +129,8 @@ class StepLedger:
             # open loads and faults end at some rate: each costs cost_open per second, so a
             # booking that keeps more open than the data need falls behind its alternatives
             c = r.cost_open * dt
-            hy = sorted((h + c * ((L != 0.0) + (F != 0.0)), L, F) for h, L, F in self.hyps)
-            self.hyps = [(h - hy[0][0], L, F) for h, L, F in hy]
+            hy = sorted((h[0] + c * ((h[1] != 0.0) + (h[2] != 0.0)),) + h[1:] for h in self.hyps)
+            self.hyps = [(h[0] - hy[0][0],) + h[1:] for h in hy]
         if self.m is None:
             self.m = x
             return self.fault
@@ -149,11 +152,10 @@ class StepLedger:
             if len(xs) < DECIDE:
                 return self.fault
             d = xs[-1] - m0                      # the filter converges: the latest is nearest
-            _, L, F = self.hyps[0]
-            return min(self.explanations(r, d, L, F, PROV_INFLATE, ev["sat"]))[2]
+            return min(self.explanations(r, d, self.hyps[0][1:], PROV_INFLATE, ev["sat"]))[2]
         d = _median(xs[2:]) - m0
-        new = sorted((h + c, L1, F1) for h, L0, F0 in self.hyps
-                     for c, L1, F1 in self.explanations(r, d, L0, F0, 1.0, ev["sat"]))
+        new = sorted((h[0] + x[0],) + x[1:] for h in self.hyps
+                     for x in self.explanations(r, d, h[1:], 1.0, ev["sat"]))
         keep, seen = [], set()
         for h in new:
             key = (round(h[1] * 2), round(h[2] * 2))
@@ -163,9 +165,9 @@ class StepLedger:
                 if len(keep) >= HISTORIES:
                     break
         best = keep[0][0]
-        self.hyps = [(h - best, L1, F1) for h, L1, F1 in keep]
-        without = min((h for h, _, F1 in self.hyps if not F1), default=1e3)
-        with_f = min((h for h, _, F1 in self.hyps if F1), default=1e3)
+        self.hyps = [(h[0] - best,) + h[1:] for h in keep]
+        without = min((h[0] for h in self.hyps if not h[2]), default=1e3)
+        with_f = min((h[0] for h in self.hyps if h[2]), default=1e3)
         self.evidence = max(-1e3, min(1e3, without - with_f))
         self.m, self.ev = _median(xs[-4:]), None
         return self.fault
