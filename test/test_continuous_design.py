@@ -69,9 +69,9 @@ def test_ambiguous_load_must_be_a_number():
 def test_shift_presets_load_and_rigid_preset_reports_ambiguity():
     cfg = load_estimator("ekf_nl_shift")
     assert cfg.estimate == ("f_a", "f_s")
-    assert list(cfg.theta_decay) == [0.0, 0.0]       # no forgetting of f_a nor f_s
+    assert list(cfg.theta_decay) == [0.002, 0.0]     # a weak anchor of f_a, no forgetting of f_s
     rules = {r.fault: r for r in load_rules("detector_ekf_nl_shift")}
-    assert rules["actuator_current"].rule == "load_baseline"
+    assert rules["actuator_current"].rule == "steps" and len(rules["actuator_current"].sat_demand) == 3
     assert rules["position_sensor"].rule == "offset" and rules["position_sensor"].tau > 0
     rigid = {r.fault: r for r in load_rules("detector_ekf_l")}
     assert rigid["actuator_current"].ambiguous_load == pytest.approx(15.0)
@@ -92,3 +92,26 @@ def test_shift_preset_sensor_offset_clears_in_a_short_shift_run():
     for e in s["episodes"]:
         assert e["detected"], e
         assert e["cleared"] and e["clear_time"] <= 0.2, e
+
+
+def test_shift_preset_current_faults_and_loads_in_a_short_shift_run():
+    """A 60 s shift run per set (calibration seeds): every current-fault episode that does not
+    start during a load is detected within 0.1 s and cleared within 0.2 s of its end, and no
+    false alarm lasts longer than 5 samples (nothing latches; the residual false alarms of the
+    rule are short ones at a load's removal, docs/CONTINUOUS_DESIGN.md)."""
+    from fdi_ros.evaluation import episodes as E
+    from fdi_ros.evaluation.runner import run
+    from fdi_ros.sim import shift
+
+    for setn, seed in ((3, 10060), (4, 10061)):
+        sc = shift.draw(setn, seed, 60.0, purpose="calibration")
+        rr = run(shift.simulate_shift(sc), load_estimator("ekf_nl_shift"), load_rules("detector_ekf_nl_shift"))
+        s = E.score_run(rr.t, rr.active, sc.fault_episodes(), sc.moves())["actuator_current"]
+        assert s["n_episodes"] >= 1
+        for e in s["episodes"]:
+            if "load" in e["tags"]:
+                continue
+            assert e["detected"] and e["delay"] <= 0.1, (setn, e)
+            assert e["cleared"] and e["clear_time"] <= 0.2, (setn, e)
+        assert all(f["samples"] <= 5 for f in s["false_alarm_episodes"]), (setn, s["false_alarm_episodes"])
+        assert s["n_false_alarm_episodes"] <= 1, (setn, s["false_alarm_episodes"])
