@@ -27,9 +27,10 @@ tenths of an ampere. This rule follows f̂_a through its steps and keeps a small
 * **Open items end.** Every open load and fault costs ``cost_open`` per second in each
   booking, so between steps a booking that keeps more open than another explaining the
   same steps falls behind it, and a wrongly booked fault does not latch.
-* **Early decision.** From ``DECIDE`` samples into an event the best booking is extended with
-  the provisional step (known-size spreads × ``PROV_INFLATE``), so an alarm can start 3–4
-  samples after the onset and clear as soon after the end.
+* **Early decision.** From ``DECIDE`` samples into an event every booking is extended with the
+  provisional step, the latest sample (known-size spreads × ``PROV_INFLATE``), and the
+  cheapest extension decides, so an alarm can start 3–4 samples after the onset and clear as
+  soon after the end.
 
 The statistic is the open fault of the best booking, ``direction``·F, in θ's unit; the rule
 alarms above C. ``evidence`` is the cost of the best booking without an open fault minus that
@@ -152,7 +153,8 @@ class StepLedger:
             if len(xs) < DECIDE:
                 return self.fault
             d = xs[-1] - m0                      # the filter converges: the latest is nearest
-            return min(self.explanations(r, d, self.hyps[0][1:], PROV_INFLATE, ev["sat"]))[2]
+            return min((h[0] + x[0],) + x[1:] for h in self.hyps
+                       for x in self.explanations(r, d, h[1:], PROV_INFLATE, ev["sat"]))[2]
         d = _median(xs[2:]) - m0
         new = sorted((h[0] + x[0],) + x[1:] for h in self.hyps
                      for x in self.explanations(r, d, h[1:], 1.0, ev["sat"]))
