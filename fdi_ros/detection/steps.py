@@ -153,11 +153,11 @@ class StepLedger:
             if len(xs) < DECIDE:
                 return self.fault
             d = xs[-1] - m0                      # the filter converges: the latest is nearest
-            return min((h[0] + x[0],) + x[1:] for h in self.hyps
-                       for x in self.explanations(r, d, h[1:], PROV_INFLATE, ev["sat"]))[2]
+            return min((h[0] + e[0],) + e[1:] for h in self.hyps
+                       for e in self.explanations(r, d, h[1:], PROV_INFLATE, ev["sat"]))[2]
         d = _median(xs[2:]) - m0
-        new = sorted((h[0] + x[0],) + x[1:] for h in self.hyps
-                     for x in self.explanations(r, d, h[1:], 1.0, ev["sat"]))
+        new = sorted((h[0] + e[0],) + e[1:] for h in self.hyps
+                     for e in self.explanations(r, d, h[1:], 1.0, ev["sat"]))
         keep, seen = [], set()
         for h in new:
             key = (round(h[1] * 2), round(h[2] * 2))
