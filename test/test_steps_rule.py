@@ -132,3 +132,18 @@ def test_rule_fields_round_trip_through_the_calibrate_writer():
     params = next(iter(yaml.safe_load(text).values()))["ros__parameters"]
     back = rules_from_params(params)[0]
     assert dataclasses.replace(back, label=r.label, unit=r.unit) == r
+
+
+def test_calibrate_keeps_the_steps_C_and_counts_the_runs_above_it(tmp_path, capsys):
+    import yaml
+
+    from fdi_ros.cli import main
+
+    out = tmp_path / "det.yaml"
+    rc = main(["calibrate", "--estimator", "ekf_nl_shift", "--template", "detector_ekf_nl_shift",
+               "--sets", "3", "--seeds", "1", "--variants", "2", "--out", str(out)])
+    text = capsys.readouterr()
+    assert rc == 0, text.err
+    sec = yaml.safe_load(out.read_text())["/**/detector"]["ros__parameters"]["actuator_current"]
+    assert sec["rule"] == "steps" and sec["C"] == 1.0
+    assert "rule steps keeps C = 1" in text.out + text.err and "of 6 fault-free runs" in text.out + text.err

@@ -77,6 +77,26 @@ def _usable_gates(rules, ekf_cfg):
     return kept, notes
 
 
+def _thresholds(rules, worst: dict, margin: float, run_max: list, notes: list) -> list:
+    """The seed's rule, C (or h) = the largest fault-free statistic × (1 + margin), for every
+    rule but ``steps``: its statistic is a booked fault [θ's unit] and its C the smallest
+    booked fault that alarms, so the template's C is kept and ``notes`` say how many of the
+    fault-free runs would alarm with it."""
+    out = []
+    for r in rules:
+        level = worst[r.fault] * (1.0 + margin)
+        if r.rule == "steps":
+            n = sum(1 for m in run_max if m.get(r.fault, 0.0) > r.C)
+            notes.append(f"{r.fault}: rule steps keeps C = {r.C:g} (the smallest booked fault "
+                         f"that alarms); the largest fault-free statistic was "
+                         f"{worst[r.fault]:.3g}, and {n} of {len(run_max)} fault-free runs would "
+                         f"alarm with this C")
+            out.append(r)
+        else:
+            out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
+    return out
+
+
 def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 0.1,
               warmup: float = 0.1, progress=None) -> tuple[list[FaultRule], dict]:
     """Return rules with calibrated C (or h for CUSUM) and the per-fault maxima seen.
@@ -88,18 +108,18 @@ def calibrate(ekf_cfg, rules: list[FaultRule], fault_free_data, margin: float = 
     worst = {r.fault: 0.0 for r in rules}
     where = {r.fault: None for r in rules}
     on_count = {r.fault: r.on_count for r in rules}
+    run_max = []
     for data in fault_free_data:
         rr = run(data, ekf_cfg, disabled)
-        for f, v in max_statistics(rr, warmup, on_count).items():
+        mx = max_statistics(rr, warmup, on_count)
+        run_max.append(mx)
+        for f, v in mx.items():
             if math.isfinite(v) and v > worst[f]:
                 worst[f] = v
                 where[f] = getattr(getattr(data, "scenario", None), "name", None) or getattr(data, "path", "?")
         if progress:
             progress()
-    out = []
-    for r in rules:
-        level = worst[r.fault] * (1.0 + margin)
-        out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
+    out = _thresholds(rules, worst, margin, run_max, notes)
     return out, {"max_statistic": worst, "worst_run": where, "notes": notes}
 
 
@@ -211,10 +231,7 @@ def calibrate_parallel(ekf_cfg, rules: list[FaultRule], fault_free_data, margin:
             n_eff[f] += pr["n_eff"].get(f, 0.0)
             if math.isfinite(v) and v > worst[f]:
                 worst[f], where[f] = v, pr["name"]
-    out = []
-    for r in rules:
-        level = worst[r.fault] * (1.0 + margin)
-        out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
+    out = _thresholds(rules, worst, margin, [pr["max"] for pr in per_run], notes)
     return out, {"max_statistic": worst, "worst_run": where, "notes": notes,
                  "samples": samples, "n_eff": n_eff, "per_run": per_run}
 
