@@ -247,13 +247,14 @@ def test_stale_after_replay_stops(pipe):
     v = status_values(s)
     assert v["level"] == "3" and "no estimate" in s.message and s.hardware_id == "industrial_actuator"
     # never before the timeout, by the detector's own clock (its message gives the age, to
-    # 0.1 s); seen from this listener the gap also holds the delivery skew of the last
-    # decisions and the STALE (under load the last decisions of a 10x burst arrive late:
-    # 0.88 s seen in CI), and after the timeout the check period plus scheduling delay
+    # 0.1 s). Seen from this listener the gap also holds the delivery skew of the last
+    # decisions and the STALE: under load the last decisions of a 10x burst arrive late
+    # (0.88 s seen in CI, and a gap of only 0.51 s once), so the listener's gap bounds only
+    # how late the STALE comes: the timeout plus the check period and scheduling delay
     # (1.03-1.09 s on a quiet machine, 1.42 s seen at load 12-17 on 2 cores)
     m = re.search(r"no estimate received for ([\d.]+) s", s.message)
     assert m and float(m.group(1)) >= STALE_TIMEOUT - 0.05, s.message
-    assert STALE_TIMEOUT - 0.3 <= delay <= STALE_TIMEOUT + 0.75
+    assert delay <= STALE_TIMEOUT + 0.75
 
 
 def test_reset_service(pipe):
