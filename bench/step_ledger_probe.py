@@ -76,7 +76,8 @@ def _levels(t, fa, sc):
 
 
 def _job(a):
-    setn, seed, decay, purpose, kw, C, faultfree = a
+    setn, seed, decay, purpose, kw, C, mode = a        # mode: score | faultfree | levels
+    faultfree = mode != "score"
     opts = dict(purpose=purpose)
     if faultfree:
         opts.update(n_current=(0, 0), n_sensor=(0, 0))
@@ -88,7 +89,7 @@ def _job(a):
     rules = load_rules("detector_ekf_nl_shift")
     rules = [dataclasses.replace(r, C=C, **kw) if r.fault == "actuator_current" else r for r in rules]
     rr = run(shift.simulate_shift(sc), cfg, rules)
-    if faultfree == "levels":
+    if mode == "levels":
         return _levels(rr.t, rr.series("f_a")[0], sc)
     if faultfree:
         return float(np.nanmax(rr.stat["actuator_current"][rr.t > 0.5]))
@@ -122,8 +123,8 @@ def main(argv=None):
                           f"p99 {p99:.2f}  max {v.max():.2f}")
         return
     with ProcessPoolExecutor(a.jobs) as ex:
-        mx = list(ex.map(_job, [j + (True,) for j in jobs]))
-        res = list(ex.map(_job, [j + (False,) for j in jobs]))
+        mx = list(ex.map(_job, [j + ("faultfree",) for j in jobs]))
+        res = list(ex.map(_job, [j + ("score",) for j in jobs]))
     print(f"{purpose} seeds, {a.runs} runs x 300 s per set, decay {a.decay:g}, ledger {kw}, C {a.C:g} A")
     print("largest statistic of the fault-free twins, per run:", np.round(mx, 2).tolist())
     print(E.format_summary(E.summarize(res)))

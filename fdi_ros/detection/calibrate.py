@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import yaml
 
-from ..detection.detector import FAULTS, FaultRule
+from ..detection.detector import FAULTS, RULES_WITH_C, FaultRule
 from ..evaluation.runner import max_statistics, run
 
 DEFAULT_RULES = {
@@ -84,7 +84,6 @@ def _thresholds(rules, worst: dict, margin: float, run_max: list, notes: list) -
     fault-free runs would alarm with it."""
     out = []
     for r in rules:
-        level = worst[r.fault] * (1.0 + margin)
         if r.rule == "steps":
             n = sum(1 for m in run_max if m.get(r.fault, 0.0) > r.C)
             notes.append(f"{r.fault}: rule steps keeps C = {r.C:g} (the smallest booked fault "
@@ -93,6 +92,7 @@ def _thresholds(rules, worst: dict, margin: float, run_max: list, notes: list) -
                          f"alarm with this C")
             out.append(r)
         else:
+            level = worst[r.fault] * (1.0 + margin)
             out.append(replace(r, C=level) if r.rule != "cusum" else replace(r, h=level))
     return out
 
@@ -130,7 +130,7 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
     for r in rules:
         sec = {"param": r.param, "label": r.label, "unit": r.unit, "rule": r.rule,
                "on_count": r.on_count, "off_count": r.off_count, "warn_fraction": r.warn_fraction}
-        if r.rule in ("threshold", "rebase", "load_baseline", "level", "offset", "steps"):
+        if r.rule in RULES_WITH_C:
             sec["C"] = round(float(r.C), 4)
         sec["direction"] = r.direction
         sec["hold"] = r.hold

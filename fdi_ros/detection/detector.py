@@ -96,6 +96,8 @@ FAULTS = {
 
 
 RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "offset", "steps")
+#: the rules decided against a threshold C (the CUSUM's is h)
+RULES_WITH_C = tuple(r for r in RULES if r != "cusum")
 
 
 class DetectorConfigError(ValueError):
@@ -153,7 +155,7 @@ class FaultRule:
         if rule not in RULES:
             raise DetectorConfigError(f"{fault}.rule: must be one of {', '.join(RULES)}, got {rule!r}")
         schema = schema_by_name(FAULT_RULE)
-        if rule in ("threshold", "rebase", "load_baseline", "level", "offset", "steps") and "C" not in d:
+        if rule in RULES_WITH_C and "C" not in d:
             raise DetectorConfigError(f"{fault}.C: threshold multiplier missing (run 'fdi calibrate')")
 
         def num(name, _lo=None, default_v=None, _integer=False):

@@ -28,8 +28,8 @@ tenths of an ampere. This rule follows f̂_a through its steps and keeps a small
   booking, so between steps a booking that keeps more open than another explaining the
   same steps falls behind it, and a wrongly booked fault does not latch.
 * **Early decision.** From ``DECIDE`` samples into an event every booking is extended with the
-  provisional step, the latest sample (known-size spreads × ``PROV_INFLATE``), and the
-  cheapest extension decides, so an alarm can start 3–4 samples after the onset and clear as
+  provisional step, the latest sample (with the settled spreads), and the cheapest extension
+  decides, so an alarm can start 3–4 samples after the onset and clear as
   soon after the end.
 
 The statistic is the open fault of the best booking, ``direction``·F, in θ's unit; the rule
@@ -39,19 +39,13 @@ of the best with one (> 0: a fault is the better explanation). ROS-free.
 from __future__ import annotations
 
 import math
+from statistics import median
 
 SETTLE = 8          # samples after an event's start at which its step is settled
 DECIDE = 3          # samples after which a pending step is decided provisionally
 CANCEL = 3          # samples back within event/2 that make an event a transient
 HISTORIES = 8       # bookings kept
-PROV_INFLATE = 1.0  # spread factor of a provisional step's known-size explanations (1: as settled)
 SAT_LEAD = 2        # samples a limit sample may precede an event and still mark it
-
-
-def _median(v):
-    s = sorted(v)
-    n = len(s)
-    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
 
 
 class StepLedger:
@@ -76,7 +70,7 @@ class StepLedger:
 
     # ------------------------------------------------------------ explanations
     @staticmethod
-    def explanations(r, d, book, infl=1.0, sat=False):
+    def explanations(r, d, book, sat=False):
         """(cost, L', F', uL', uF') for every way the step d can follow the booking
         ``book`` = (L, F, uL, uF) under the rule settings r (module docstring). uL, uF: the
         extra spread of a booked size that was measured across the current limit."""
@@ -84,7 +78,7 @@ class StepLedger:
         extra = r.sigma_sat if sat else 0.0
 
         def sig(X, u):
-            return infl * math.hypot(r.size_sigma, r.size_rel * X, extra, u)
+            return math.hypot(r.size_sigma, r.size_rel * X, extra, u)
 
         def fault_sign(v):
             return r.direction == 0 or v * r.direction > 0
@@ -154,10 +148,10 @@ class StepLedger:
                 return self.fault
             d = xs[-1] - m0                      # the filter converges: the latest is nearest
             return min((h[0] + e[0],) + e[1:] for h in self.hyps
-                       for e in self.explanations(r, d, h[1:], PROV_INFLATE, ev["sat"]))[2]
-        d = _median(xs[2:]) - m0
+                       for e in self.explanations(r, d, h[1:], ev["sat"]))[2]
+        d = median(xs[2:]) - m0
         new = sorted((h[0] + e[0],) + e[1:] for h in self.hyps
-                     for e in self.explanations(r, d, h[1:], 1.0, ev["sat"]))
+                     for e in self.explanations(r, d, h[1:], ev["sat"]))
         keep, seen = [], set()
         for h in new:
             key = (round(h[1] * 2), round(h[2] * 2))
@@ -171,7 +165,7 @@ class StepLedger:
         without = min((h[0] for h in self.hyps if not h[2]), default=1e3)
         with_f = min((h[0] for h in self.hyps if h[2]), default=1e3)
         self.evidence = max(-1e3, min(1e3, without - with_f))
-        self.m, self.ev = _median(xs[-4:]), None
+        self.m, self.ev = median(xs[-4:]), None
         return self.fault
 
 

@@ -26,6 +26,7 @@ from ..sim.actuator_sim import simulate
 from ..sim.scenario import data_set, random_variant
 from ..identification.topics import (TopicMapError, add_topic_args, read_mapped_bag,
                                     topics_from_args)
+from ..models import build_model
 from .common import (ArgParser, check_output_file, check_rules, data_sets, fail, load_estimator,
                      nonneg_float, nonneg_int, warn, write_text)
 
@@ -110,11 +111,11 @@ def main(argv=None) -> int:
     err = check_rules(cfg, rules)
     if err:
         return fail(prog, err)
-    from ..models import build_model
-    for f in mark_ambiguity(rules, build_model(cfg.model, cfg.plant)):
+    model = build_model(cfg.model, cfg.plant)
+    for f in mark_ambiguity(rules, model):
         print(f"{f}: the embedded model ({cfg.model}) cannot tell a load from this fault; its "
               f"alarms will read 'ambiguous' with both candidates (ambiguous_load "
-              f"{next(r.ambiguous_load for r in rules if r.fault == f):g} N·m per A)")
+              f"{model.rigid_load_factor:g} N·m per A)")
     if a.out:
         out = a.out
     else:   # never the shipped config/ by default: the working directory, not overwritten
