@@ -390,7 +390,7 @@ def main(argv=None) -> int:
             bench_pipeline.print_result(r)
         elif name == "fleet":
             import fleet as bench_fleet
-            r = bench_fleet.run(quick=a.quick)
+            r = bench_fleet.run(quick=a.quick, relay=True)
             bench_fleet.print_result(r)
             if any(row["lost"] for row in r["rows"]):
                 rc = 1
@@ -415,6 +415,7 @@ def main(argv=None) -> int:
     if "fleet" in res:
         out["fleet_cpu_ms_per_actuator_sample"] = res["fleet"]["cpu_ms_per_actuator_sample"]
         out["pair_cpu_ms_per_sample"] = res["fleet"].get("pair_cpu_ms_per_sample")
+        out["relay_cpu_ms_per_sample"] = res["fleet"].get("relay_cpu_ms_per_sample")
     if "ekf_nl" in res:
         out["filterpy_ekf_nl_samples_per_s"] = res["ekf_nl"]["filterpy_samples_per_s"]["median"]
         out["ekf_nl_over_filterpy"] = res["ekf_nl"]["ours_over_filterpy"]["median"]

@@ -10,7 +10,10 @@ is reported. The node's CPU (user + system from /proc, all its threads: executor
 messaging) over the feed, divided by K·N, is the CPU per actuator-sample. ``--pair`` also
 measures the composed single-actuator ``pair`` (estimator + detector, one process) the same
 way (its estimates counted on ``fdi/estimate``), the "separate pairs" figure: N pairs cost
-N times it. Prints a table; ``--json`` writes the figures. Needs the ROS wheels; runs in its
+N times it. ``--relay`` also measures the messaging floor: a node that does no work (the
+fleet's lean executor, the same two raw subscriptions, and per measurement one publication
+of the bytes of a recorded one-actuator ``fdi/status`` message), so the figure is what the
+rclpy and Fast DDS calls alone cost per sample. Prints a table; ``--json`` writes the figures. Needs the ROS wheels; runs in its
 own ROS domain (``ROS_DOMAIN_ID`` from the environment, LOCALHOST discovery). ``fdi bench
 --only fleet`` runs it (:func:`run`, with the pair) among the other figures.
 """
@@ -103,6 +106,10 @@ def measure(kind: str, N: int, K: int, rate: float, window: int, tmp: Path) -> d
         args, count_topic = ["--params-file", str(pf)], "fdi/status"
         jnames = [j for a in names for j in (f"{a}_motor", f"{a}_servo")]
         cnames = [f"{a}_motor" for a in names]
+    elif kind == "relay":
+        N = 1
+        args, count_topic = [], "fdi/status"
+        jnames, cnames = ["a0_motor", "a0_servo"], ["a0_motor"]
     else:
         N = 1
         pf = write_params_file(tmp / "pair.yaml", {"estimator": {"preset": "ekf_nl", "pairing_timeout": 1.0},
@@ -110,7 +117,7 @@ def measure(kind: str, N: int, K: int, rate: float, window: int, tmp: Path) -> d
         args, count_topic = ["--params-file", str(pf)], "fdi/estimate"
         jnames, cnames = ["motor", "servo"], ["motor"]
     feeder = Feeder(count_topic, "actuator/joint_states", "actuator/speed_command")
-    node = NodeProcess(kind, args, log_dir=tmp)
+    node = (RelayProcess if kind == "relay" else NodeProcess)(kind, args, log_dir=tmp)
     try:
         end = time.monotonic() + 120
         while not feeder.matched():
@@ -164,6 +171,86 @@ def measure(kind: str, N: int, K: int, rate: float, window: int, tmp: Path) -> d
             "cpu_ms_per_actuator_sample": round(cpu / (K * N) * 1e3, 4)}
 
 
+def _relay_payload() -> bytes:
+    """The bytes of a one-actuator per-sample ``fdi/status`` message (both fault statuses
+    with their values), as the fleet node writes it for a fault-free sample."""
+    from fdi_ros.fleet.monitor import Fleet, specs_from_params
+    from fdi_ros.fleet.status import FleetStatuses
+    from fdi_ros.status_throttle import StatusThrottle
+
+    n_m, s_m, n_ref = data()
+    import numpy as np
+    fleet = Fleet(specs_from_params({"actuators": ["a0"]}))
+    statuses = FleetStatuses("fleet: ", fleet, StatusThrottle(1.0))
+    buf = None
+    for k in range(5):
+        Y = np.array([[float(n_m[k]), float(s_m[k]) / float(fleet.alpha[0])]])
+        outcomes = fleet.step((k + 1) * 10_000_000, Y, [None], np.array([float(n_ref[k])]), [None])
+        buf, _ = statuses.sample((k + 1) * 10_000_000, outcomes, True)
+    return bytes(buf)
+
+
+def relay_main() -> int:
+    """The relay node (``--relay-node``): two raw subscriptions, one raw publication of a
+    fixed payload per measurement, spun by the fleet's lean executor."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from fdi_ros.nodes._common import spin_lean
+
+    payload = _relay_payload()
+    rclpy.init()
+    node = Node("relay")
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    pub = node.create_publisher(DiagnosticArray, "fdi/status", qos)
+    node.create_subscription(JointState, "actuator/speed_command", lambda b: None, qos, raw=True)
+    node.create_subscription(JointState, "actuator/joint_states", lambda b: pub.publish(payload), qos, raw=True)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        spin_lean([node], ex)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class RelayProcess:
+    """The relay node as a subprocess, with NodeProcess's interface (``proc``, ``poll``,
+    ``output``, ``stop``)."""
+
+    def __init__(self, kind, args, log_dir):
+        import subprocess
+        self.log_path = Path(log_dir) / f"relay.{os.getpid()}.log"
+        self._log = open(self.log_path, "w+")
+        self.proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--relay-node"],
+                                     stdout=self._log, stderr=subprocess.STDOUT)
+
+    def poll(self):
+        return self.proc.poll()
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+    def stop(self):
+        import signal
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except Exception:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
 def _claim_domain():
     """A free ROS domain for this run (as the tests hold theirs), unless ROS_DOMAIN_ID is set;
     → the lock file to keep open (None when the environment chose)."""
@@ -185,7 +272,7 @@ def _claim_domain():
 
 
 def run(ns=(1, 8, 32, 100), samples: int = 0, rate: float = 1000.0, window: int = 100,
-        pair: bool = True, quick: bool = False) -> dict:
+        pair: bool = True, quick: bool = False, relay: bool = False) -> dict:
     """The benchmark (see the module docstring): → {"rows": [one dict per node and N], …}.
     ``samples`` per N (0: 20000/N, at least 300, at most 3000); ``quick``: N = 1 and 4, 200
     samples (the smoke test; figures meaningless)."""
@@ -196,6 +283,9 @@ def run(ns=(1, 8, 32, 100), samples: int = 0, rate: float = 1000.0, window: int 
     try:
         with tempfile.TemporaryDirectory() as td:
             tmp = Path(td)
+            if relay:
+                rows.append(measure("relay", 1, samples or 3000, rate, window, tmp))
+                print(json.dumps(rows[-1]), flush=True)
             if pair:
                 rows.append(measure("pair", 1, samples or 1000, rate, window, tmp))
                 print(json.dumps(rows[-1]), flush=True)
@@ -212,6 +302,9 @@ def run(ns=(1, 8, 32, 100), samples: int = 0, rate: float = 1000.0, window: int 
     p = next((r for r in rows if r["kind"] == "pair"), None)
     if p:
         out["pair_cpu_ms_per_sample"] = p["cpu_ms_per_sample"]
+    f = next((r for r in rows if r["kind"] == "relay"), None)
+    if f:
+        out["relay_cpu_ms_per_sample"] = f["cpu_ms_per_sample"]
     return out
 
 
@@ -236,9 +329,13 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="feed rate cap [Hz]")
     ap.add_argument("--window", type=int, default=100, help="samples in flight at most")
     ap.add_argument("--pair", action="store_true", help="also the single-actuator pair")
+    ap.add_argument("--relay", action="store_true", help="also the messaging floor (relay node)")
+    ap.add_argument("--relay-node", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", default="")
     a = ap.parse_args(argv)
-    res = run(a.n, a.samples, a.rate, a.window, a.pair)
+    if a.relay_node:
+        return relay_main()
+    res = run(a.n, a.samples, a.rate, a.window, a.pair, relay=a.relay)
     print_result(res)
     if a.json:
         Path(a.json).write_text(json.dumps(res["rows"], indent=1))

@@ -71,7 +71,8 @@ def test_bench_quick_fleet(tmp_path, ros_env):
     assert rc == 0
     d = json.loads(out.read_text())
     rows = d["results"]["fleet"]["rows"]
-    assert [(r["kind"], r["N"]) for r in rows] == [("pair", 1), ("fleet", 1), ("fleet", 4)]
+    assert [(r["kind"], r["N"]) for r in rows] == [("relay", 1), ("pair", 1), ("fleet", 1), ("fleet", 4)]
     for r in rows:
         assert r["lost"] == 0 and r["K"] == 200 and r["cpu_s"] > 0 and r["cpu_ms_per_actuator_sample"] > 0
     assert set(d["fleet_cpu_ms_per_actuator_sample"]) == {"1", "4"} and d["pair_cpu_ms_per_sample"] > 0
+    assert d["relay_cpu_ms_per_sample"] > 0
