@@ -71,6 +71,39 @@ def test_a_fault_beside_a_load_is_told_from_the_load(seed):
     assert 1.5 < on <= 1.55 and 2.49 <= off <= 2.55
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_fault_that_persists_stays_alarmed(seed):
+    # open items age (cost_open per second) only up to their own prior cost: without that
+    # floor the booking "the onset was a re-split" overtook this fault after about a minute
+    t, x = _signal([(1.0, +2.5)], 150.0, seed)
+    act = _run(_rule(), t, x)
+    (on, off), = _intervals(t, act)
+    assert 1.0 < on <= 1.05 and off == pytest.approx(t[-1])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_load_held_for_minutes_leaves_without_an_alarm(seed):
+    # the same floor for loads: a load held long is still booked when it goes, so its
+    # removal is not read as a new fault
+    t, x = _signal([(1.0, -3.0), (151.0, +3.0)], 153.0, seed)
+    assert not _run(_rule(), t, x).any()
+
+
+def test_numpy_scalars_give_what_floats_give():
+    # a fault beside a load (both open at once, each ageing): the bookings' costs and the
+    # statistic are the same for numpy scalars as for floats (numpy's bools would add as OR)
+    t, x = _signal([(1.0, -5.0), (1.5, +2.5)], 2.4, 0)
+    out = []
+    for conv in (float, np.float64):
+        det = Detector([_rule()])
+        stat = [det.step(conv(t[k]), {"f_a": (conv(x[k]), conv(1.0))})[0].statistic
+                for k in range(t.size)]
+        hyps = det._st["actuator_current"].ledger.hyps
+        assert len(hyps) > 1 and any(h[1] and h[2] for h in hyps)
+        out.append((stat, [tuple(map(float, h)) for h in hyps]))
+    assert out[0] == out[1]
+
+
 def test_a_transient_is_not_a_step():
     t, x = _signal([], 2.0, 0)
     x[100:102] += 3.0            # two samples of a transient, then back

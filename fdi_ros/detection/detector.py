@@ -137,7 +137,7 @@ class FaultRule:
     cost_fault: float = 6.0    # steps: cost of a new fault (χ² units)
     cost_load: float = 2.0     # steps: cost of a new load
     cost_overlap: float = 4.0  # steps: extra cost of two changes at once
-    cost_open: float = 0.0     # steps: cost per second of each open load or fault
+    cost_open: float = 0.0     # steps: cost per second of each open load or fault (at most cost_fault)
     load_sign: int = -1        # steps: sign of a load's step of θ̂ (−1: Q_l > 0 lowers f_a; 0 either)
     sat_demand: tuple = ()     # steps: [Kr, taui, limit] of the embedded drive demand (empty = off)
 

@@ -24,9 +24,14 @@ tenths of an ampere. This rule follows f̂_a through its steps and keeps a small
   limit, f_a is not observable through the clipped current and the filter re-splits f̂_a
   and i2. A step that starts within ``SAT_LEAD`` samples of such a sample is then a re-split
   with spread ``sigma_sat``, and its known-size explanations get that spread too.
-* **Open items end.** Every open load and fault costs ``cost_open`` per second in each
-  booking, so between steps a booking that keeps more open than another explaining the
-  same steps falls behind it, and a wrongly booked fault does not latch.
+* **Open items end, or stay.** Every open load and fault costs ``cost_open`` per second in
+  each booking, so between steps a booking that keeps more open than another explaining
+  the same steps falls behind it, and a wrongly booked fault does not latch. That cost
+  stops at ``cost_fault``: time alone is never worth more than one new fault, because some
+  loads are held for minutes and some faults persist until repaired. Ageing overturns only
+  a booking whose lead is smaller than that, so a load held long, or a fault that
+  persists, is not overtaken by a one-off misreading of its onset (a re-split), and its
+  removal or end is still explained by it.
 * **Early decision.** From ``DECIDE`` samples into an event every booking is extended with the
   provisional step, the latest sample (with the settled spreads), and the cheapest extension
   decides, so an alarm can start 3–4 samples after the onset and clear as
@@ -55,7 +60,9 @@ class StepLedger:
     def __init__(self):
         self.m = None                  # reference level while quiet
         self.ev = None                 # pending event: m0, samples, back count, limit flag
-        self.hyps = [(0.0, 0.0, 0.0, 0.0, 0.0)]  # bookings (cost, L, F, uL, uF), cheapest first
+        # bookings (cost, L, F, uL, uF, aL, aF), cheapest first; aL, aF: ages [s] of the
+        # open load and fault
+        self.hyps = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
         self.sat_age = 1 << 30         # samples since the embedded limit was last reached
         self.t_last = None
         self.evidence = 0.0
@@ -71,10 +78,18 @@ class StepLedger:
     # ------------------------------------------------------------ explanations
     @staticmethod
     def explanations(r, d, book, sat=False):
-        """(cost, L', F', uL', uF') for every way the step d can follow the booking
-        ``book`` = (L, F, uL, uF) under the rule settings r (module docstring). uL, uF: the
-        extra spread of a booked size that was measured across the current limit."""
+        """(cost, L', F', uL', uF', aL', aF') for every way the step d can follow the booking
+        ``book`` = (L, F, uL, uF, aL, aF) under the rule settings r (module docstring). uL,
+        uF: the extra spread of a booked size that was measured across the current limit;
+        aL, aF: the ages of the open load and fault (a new item starts at 0)."""
+        return [c + ((ab[0] if c[1] else 0.0), (ab[1] if c[2] else 0.0))
+                for c, ab in StepLedger._explain(r, d, book[:4], sat, book[4:6])]
+
+    @staticmethod
+    def _explain(r, d, book, sat, ages):
+        """(explanation (cost, L', F', uL', uF'), (age of L', age of F') if kept)."""
         L, F, uL, uF = book
+        aL, aF = ages
         extra = r.sigma_sat if sat else 0.0
 
         def sig(X, u):
@@ -87,45 +102,66 @@ class StepLedger:
             return r.load_sign == 0 or v * r.load_sign > 0
 
         c, ov, e = [], r.cost_overlap, extra
+        old, new = (aL, aF), (0.0, 0.0)
         if F:
-            c.append((((d + F) / sig(F, uF)) ** 2, L, 0.0, uL, 0.0))     # the fault ends
+            c.append(((((d + F) / sig(F, uF)) ** 2, L, 0.0, uL, 0.0), old))     # the fault ends
         if L:
-            c.append((((d + L) / sig(L, uL)) ** 2, 0.0, F, 0.0, uF))     # the load goes
+            c.append(((((d + L) / sig(L, uL)) ** 2, 0.0, F, 0.0, uF), old))     # the load goes
         if F and L:
-            c.append((((d + L + F) / sig(math.hypot(L, F), math.hypot(uL, uF))) ** 2,
-                      0.0, 0.0, 0.0, 0.0))                                 # both
+            c.append(((((d + L + F) / sig(math.hypot(L, F), math.hypot(uL, uF))) ** 2,
+                       0.0, 0.0, 0.0, 0.0), old))                                 # both
         if not F and fault_sign(d):
-            c.append((r.cost_fault, L, d, uL, e))                          # a new fault
+            c.append(((r.cost_fault, L, d, uL, e), (aL, 0.0)))                   # a new fault
         if not L and load_sign(d):
-            c.append((r.cost_load, d, F, e, uF))                           # a new load
+            c.append(((r.cost_load, d, F, e, uF), (0.0, aF)))                    # a new load
         if L and not F and fault_sign(d + L) and abs(d + L) > r.event:
-            c.append((r.cost_fault + ov, 0.0, d + L, 0.0, math.hypot(uL, e)))  # removal and a fault
+            c.append(((r.cost_fault + ov, 0.0, d + L, 0.0, math.hypot(uL, e)), new))  # removal and a fault
         if F and not L and load_sign(d + F) and abs(d + F) > r.event:
-            c.append((r.cost_load + ov, d + F, 0.0, math.hypot(uF, e), 0.0))  # fault end and a load
+            c.append(((r.cost_load + ov, d + F, 0.0, math.hypot(uF, e), 0.0), new))  # fault end and a load
         if L and load_sign(d):
-            c.append((r.cost_load + ov, L + d, F, math.hypot(uL, e), uF))  # a second load
-            c.append((r.cost_load + ov, d, F, e, uF))                      # the booked one had gone
+            c.append(((r.cost_load + ov, L + d, F, math.hypot(uL, e), uF), old))  # a second load
+            c.append(((r.cost_load + ov, d, F, e, uF), (0.0, aF)))              # the booked one had gone
         if F and fault_sign(d):
-            c.append((r.cost_fault + ov, L, F + d, uL, math.hypot(uF, e)))  # a larger fault
-            c.append((r.cost_fault + ov, L, d, uL, e))                     # the booked one had gone
+            c.append(((r.cost_fault + ov, L, F + d, uL, math.hypot(uF, e)), old))  # a larger fault
+            c.append(((r.cost_fault + ov, L, d, uL, e), (aL, 0.0)))             # the booked one had gone
         split = r.sigma_sat if (sat and r.sigma_sat > r.sigma_split) else r.sigma_split
-        c.append(((d / split) ** 2, L, F, uL, uF))                         # a re-split of the level
+        c.append((((d / split) ** 2, L, F, uL, uF), old))                         # a re-split of the level
         return c
+
+    # ------------------------------------------------------------ ageing
+    @staticmethod
+    def open_cost(r, age: float) -> float:
+        """What keeping an item open for ``age`` seconds has cost in all: cost_open per
+        second, never more than cost_fault."""
+        return min(r.cost_open * age, r.cost_fault) if r.cost_open > 0 else 0.0
+
+    def _age(self, r, dt: float) -> None:
+        """Open loads and faults end at some rate: a booking that keeps more open than the
+        data need, or keeps it open longer, falls behind its alternatives."""
+        hy = []
+        for h in self.hyps:
+            cost, aL, aF = h[0], h[5], h[6]
+            if h[1]:
+                cost += self.open_cost(r, aL + dt) - self.open_cost(r, aL)
+                aL += dt
+            if h[2]:
+                cost += self.open_cost(r, aF + dt) - self.open_cost(r, aF)
+                aF += dt
+            hy.append((cost,) + h[1:5] + (aL, aF))
+        hy.sort()
+        self.hyps = [(h[0] - hy[0][0],) + h[1:] for h in hy]
 
     # ------------------------------------------------------------ one sample
     def update(self, r, t: float, x: float, sat: bool) -> float:
         """One estimate θ̂ = x at time t (``sat``: the embedded model is at its current
         limit); returns the open fault F of the best booking (provisional while a step is
         pending)."""
+        t, x, sat = float(t), float(x), bool(sat)     # numpy scalars in: Python arithmetic
         self.sat_age = 0 if sat else self.sat_age + 1
         dt = 0.0 if self.t_last is None else max(0.0, t - self.t_last)
         self.t_last = t
-        if dt > 0 and r.cost_open > 0 and len(self.hyps) > 1:
-            # open loads and faults end at some rate: each costs cost_open per second, so a
-            # booking that keeps more open than the data need falls behind its alternatives
-            c = r.cost_open * dt
-            hy = sorted((h[0] + c * ((h[1] != 0.0) + (h[2] != 0.0)),) + h[1:] for h in self.hyps)
-            self.hyps = [(h[0] - hy[0][0],) + h[1:] for h in hy]
+        if dt > 0:
+            self._age(r, dt)
         if self.m is None:
             self.m = x
             return self.fault

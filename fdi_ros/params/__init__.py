@@ -311,8 +311,8 @@ FAULT_RULE = (
     S("cost_fault", "float", 6.0, "steps: cost of a new fault (χ² units)", min=0.0, live=True),
     S("cost_load", "float", 2.0, "steps: cost of a new load (χ² units)", min=0.0, live=True),
     S("cost_overlap", "float", 4.0, "steps: extra cost of two changes at once", min=0.0, live=True),
-    S("cost_open", "float", 0.0, "steps: cost per second of each open load or fault (χ² units)",
-      min=0.0, live=True),
+    S("cost_open", "float", 0.0, "steps: cost per second of each open load or fault, up to "
+      "cost_fault in all (χ² units)", min=0.0, live=True),
     S("load_sign", "int", -1, "steps: sign of a load's step of the estimate (−1: Q_l > 0 lowers "
       "f_a; 0 either)", choices=(-1, 0, 1), live=True),
     S("sat_demand", "float_list", [], "steps: [Kr, taui, limit]: the embedded drive demand "
