@@ -9,7 +9,9 @@ tenths of an ampere. This rule follows f̂_a through its steps and keeps a small
 * **Events.** An event starts when θ̂ leaves its reference level m (an exponential average
   with time constant ``tau`` while quiet) by more than ``event``; it is a transient, and
   cancelled, if θ̂ comes back within event/2 for ``CANCEL`` samples; it settles after
-  ``SETTLE`` samples with the step d = median(θ̂ over samples 3…SETTLE) − m.
+  ``SETTLE`` samples with the step d = m' − m, m' = the median of its last 4 samples, which
+  becomes the new reference: every change of the reference is explained (a second change
+  within the event, such as a fault that ends just after a load goes, is part of d).
 * **Explanations** of a settled step d after a booking (L, F), each with a cost (a negative
   log-likelihood, χ² units): the end of the open fault, ((d + F)/σ(F))², σ(X) =
   √(size_sigma² + (size_rel·X)²); the removal of the open load, ((d + L)/σ(L))²; both; a new
@@ -185,7 +187,8 @@ class StepLedger:
             d = xs[-1] - m0                      # the filter converges: the latest is nearest
             return min((h[0] + e[0],) + e[1:] for h in self.hyps
                        for e in self.explanations(r, d, h[1:], ev["sat"]))[2]
-        d = median(xs[2:]) - m0
+        level = median(xs[-4:])      # the new reference: the step is its change, all of it
+        d = level - m0
         new = sorted((h[0] + e[0],) + e[1:] for h in self.hyps
                      for e in self.explanations(r, d, h[1:], ev["sat"]))
         keep, seen = [], set()
@@ -201,7 +204,7 @@ class StepLedger:
         without = min((h[0] for h in self.hyps if not h[2]), default=1e3)
         with_f = min((h[0] for h in self.hyps if h[2]), default=1e3)
         self.evidence = max(-1e3, min(1e3, without - with_f))
-        self.m, self.ev = median(xs[-4:]), None
+        self.m, self.ev = level, None
         return self.fault
 
 
