@@ -180,3 +180,5 @@ def test_calibrate_keeps_the_steps_C_and_counts_the_runs_above_it(tmp_path, caps
     sec = yaml.safe_load(out.read_text())["/**/detector"]["ros__parameters"]["actuator_current"]
     assert sec["rule"] == "steps" and sec["C"] == 1.0
     assert "rule steps keeps C = 1" in text.out + text.err and "of 6 fault-free runs" in text.out + text.err
+    # no fault-free run moved the booked fault: said so, not "in None"
+    assert "max fault-free statistic 0 in every run" in text.out and "in None" not in text.out

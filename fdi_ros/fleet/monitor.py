@@ -34,6 +34,11 @@ from .jointmap import JointMap
 
 DEFAULT_PRESET = "ekf_nl"
 DEFAULT_ACTUATOR = "actuator"
+#: the defaults of the fleet node's topic parameters (the bag interface's topics), shared
+#: by the node and by the bag reader of fdi_ros.identification.topics
+TOPIC_DEFAULTS = {"joint_states_topic": "actuator/joint_states",
+                  "command_topic": "actuator/speed_command",
+                  "command_array_topic": "commands"}
 #: the keys an actuator section may have (``estimator.*`` and ``detector.*`` are maps)
 ACTUATOR_KEYS = ("motor_joint", "servo_joint", "command", "hardware_id", "preset",
                  "estimator", "detector_preset", "detector", "joint_states_topic")

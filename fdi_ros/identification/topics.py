@@ -33,14 +33,12 @@ import numpy as np
 from ..bagio.actuator_bag import JS_TYPE, JOINT_STATES, ActuatorData, BagError, open_bag, pair_bag_stream
 from ..fleet.commands import ArrayCommand, CommandSet
 from ..fleet.jointmap import JointMap
-from ..fleet.monitor import ACTUATOR_KEYS, DEFAULT_ACTUATOR, FleetConfigError, specs_from_params
+from ..fleet.monitor import (ACTUATOR_KEYS, DEFAULT_ACTUATOR, TOPIC_DEFAULTS, FleetConfigError,
+                             specs_from_params)
 
 ARRAY_TYPE = "std_msgs/msg/Float64MultiArray"
-#: the fleet node's defaults of its topic parameters (fdi_ros/nodes/fleet.py NODE_PARAMS;
-#: test/test_identify.py checks that they agree)
-NODE_TOPICS = {"joint_states_topic": "actuator/joint_states",
-               "command_topic": "actuator/speed_command",
-               "command_array_topic": "commands"}
+#: the fleet node's defaults of its topic parameters
+NODE_TOPICS = TOPIC_DEFAULTS
 #: the actuator settings that say where its data are (the others configure its monitor)
 MAPPING_KEYS = ("motor_joint", "servo_joint", "command")
 

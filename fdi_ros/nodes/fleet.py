@@ -46,7 +46,8 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..fleet.monitor import ERROR, Fleet, FleetConfigError, specs_from_params, topic_groups
+from ..fleet.monitor import (ERROR, TOPIC_DEFAULTS, Fleet, FleetConfigError, specs_from_params,
+                             topic_groups)
 from ..fleet.status import FleetStatuses
 from ..fleet.stream import FleetStream
 from ..status_throttle import StatusThrottle
@@ -59,11 +60,12 @@ PROG = "fleet"
 
 #: node-level parameters: (default, description); all read at start-up only
 NODE_PARAMS = {
-    "joint_states_topic": ("actuator/joint_states", "sensor_msgs/JointState with every joint"),
-    "command_topic": ("actuator/speed_command", "sensor_msgs/JointState speed commands "
+    "joint_states_topic": (TOPIC_DEFAULTS["joint_states_topic"],
+                           "sensor_msgs/JointState with every joint"),
+    "command_topic": (TOPIC_DEFAULTS["command_topic"], "sensor_msgs/JointState speed commands "
                       "(velocity by joint name; actuators with command.type joint_state)"),
-    "command_array_topic": ("commands", "std_msgs/Float64MultiArray speed commands "
-                            "(actuators with command.type array, by index)"),
+    "command_array_topic": (TOPIC_DEFAULTS["command_array_topic"], "std_msgs/Float64MultiArray "
+                            "speed commands (actuators with command.type array, by index)"),
     "status_topic": ("fdi/status", "every sample's statuses of every actuator"),
     "diagnostics_topic": ("/diagnostics", "statuses at diagnostics_period and on level changes"),
     "diagnostics_period": (1.0, "seconds of the node clock between /diagnostics publications"),

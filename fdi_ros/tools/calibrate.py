@@ -186,8 +186,10 @@ def main(argv=None) -> int:
         return fail(prog, err)
     for r in cal:
         level = f"h = {r.h:.4g}" if r.rule == "cusum" else f"C = {r.C:.4g}"
+        worst = info["worst_run"][r.fault]
+        where = f"in {worst}" if worst else "in every run"
         print(f"{r.fault}: rule {r.rule}, {level} (max fault-free statistic "
-              f"{info['max_statistic'][r.fault]:.4g} in {info['worst_run'][r.fault]})")
+              f"{info['max_statistic'][r.fault]:.4g} {where})")
     print(f"wrote {out}")
     return rc
 
