@@ -270,3 +270,8 @@ def test_calibrated_yaml_round_trips_the_load_baseline_rule():
     params = yaml.safe_load(detector_yaml([r]))["/**/detector"]["ros__parameters"]
     (back,) = rules_from_params(params)
     assert back == r
+
+
+def test_every_rule_has_its_statistic():
+    from fdi_ros.detection.detector import RULES, STATISTICS
+    assert set(RULES) == set(STATISTICS)

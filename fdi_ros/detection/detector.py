@@ -291,46 +291,8 @@ class Detector:
                                        math.nan, math.nan, st.onset,
                                        f"no valid estimate of {r.param}", t))
                 continue
-            z = mean / sigma
             spike = r.nis_gate > 0 and nis is not None and nis > r.nis_gate
-            if r.rule == "rebase":
-                if spike:
-                    st.hold_left = r.hold
-                if not st.active:
-                    if st.hold_left > 0:
-                        st.base = mean
-                    elif r.tau > 0 and st.t_last is not None:
-                        a = min(1.0, max(0.0, t - st.t_last) / r.tau)
-                        st.base += a * (mean - st.base)
-                st.hold_left = max(0, st.hold_left - 1)
-                st.t_last = t
-                d = (mean - st.base) / sigma
-                stat, thr = (abs(d) if r.direction == 0 else r.direction * d), r.C
-            elif r.rule == "load_baseline":
-                stat = load_baseline_step(st, r, t, mean)
-                thr = r.C
-            elif r.rule == "level":
-                if r.tau > 0:            # against a slow baseline, frozen while in alarm
-                    if st.t_last is None:
-                        st.base = mean
-                    elif not st.active:
-                        st.base += min(1.0, max(0.0, t - st.t_last) / r.tau) * (mean - st.base)
-                    st.t_last = t
-                dv = mean - st.base
-                stat, thr = (abs(dv) if r.direction == 0 else r.direction * dv), r.C
-            elif r.rule == "offset":
-                stat, thr = offset_step(st, r, t, mean)
-            elif r.rule == "steps":
-                if st.ledger is None:
-                    st.ledger = StepLedger()
-                f = st.ledger.update(r, t, mean, demand_at_limit(r, estimates))
-                stat, thr = (abs(f) if r.direction == 0 else r.direction * f), r.C
-            elif r.rule == "threshold":
-                stat, thr = (abs(z) if r.direction == 0 else r.direction * z), r.C
-            else:
-                st.g_pos = max(0.0, st.g_pos + z - r.k) if r.direction >= 0 else 0.0
-                st.g_neg = max(0.0, st.g_neg - z - r.k) if r.direction <= 0 else 0.0
-                stat, thr = max(st.g_pos, st.g_neg), r.h
+            stat, thr = STATISTICS[r.rule](st, r, t, mean, sigma, spike, estimates)
             if st.t_first is None:
                 st.t_first = t
             exceed = stat > thr and (t - st.t_first) >= r.warmup
@@ -381,6 +343,73 @@ class Detector:
             out.append(FaultStatus(r.fault, r.label, r.param, level, st.active, mean, sigma,
                                    stat, thr, st.onset, msg, t, gated, _bound(r, st, sigma), values))
         return out
+
+
+def _signed(r: FaultRule, v: float) -> float:
+    """|v| for a two-sided rule, direction·v for a one-sided one."""
+    return abs(v) if r.direction == 0 else r.direction * v
+
+
+def _threshold(st, r, t, mean, sigma, spike, estimates):
+    """|θ̂|/σ (one-sided: direction·θ̂/σ) against C: the seed's rule."""
+    return _signed(r, mean / sigma), r.C
+
+
+def _cusum(st, r, t, mean, sigma, spike, estimates):
+    """Two one-sided CUSUMs of z = θ̂/σ with slack k, against h."""
+    z = mean / sigma
+    st.g_pos = max(0.0, st.g_pos + z - r.k) if r.direction >= 0 else 0.0
+    st.g_neg = max(0.0, st.g_neg - z - r.k) if r.direction <= 0 else 0.0
+    return max(st.g_pos, st.g_neg), r.h
+
+
+def _rebase(st, r, t, mean, sigma, spike, estimates):
+    """(θ̂ − b)/σ against C, the baseline b re-set to θ̂ for ``hold`` samples after an
+    innovation spike and following θ̂ slowly (``tau``) otherwise, frozen while in alarm."""
+    if spike:
+        st.hold_left = r.hold
+    if not st.active:
+        if st.hold_left > 0:
+            st.base = mean
+        elif r.tau > 0 and st.t_last is not None:
+            a = min(1.0, max(0.0, t - st.t_last) / r.tau)
+            st.base += a * (mean - st.base)
+    st.hold_left = max(0, st.hold_left - 1)
+    st.t_last = t
+    return _signed(r, (mean - st.base) / sigma), r.C
+
+
+def _load_baseline(st, r, t, mean, sigma, spike, estimates):
+    return load_baseline_step(st, r, t, mean), r.C
+
+
+def _level(st, r, t, mean, sigma, spike, estimates):
+    """θ̂ − b against C (θ's unit), b a slow baseline (``tau``) frozen while in alarm."""
+    if r.tau > 0:
+        if st.t_last is None:
+            st.base = mean
+        elif not st.active:
+            st.base += min(1.0, max(0.0, t - st.t_last) / r.tau) * (mean - st.base)
+        st.t_last = t
+    return _signed(r, mean - st.base), r.C
+
+
+def _offset(st, r, t, mean, sigma, spike, estimates):
+    return offset_step(st, r, t, mean)
+
+
+def _steps(st, r, t, mean, sigma, spike, estimates):
+    """The booked open fault of the step ledger (:mod:`.steps`) against C."""
+    if st.ledger is None:
+        st.ledger = StepLedger()
+    return _signed(r, st.ledger.update(r, t, mean, demand_at_limit(r, estimates))), r.C
+
+
+#: rule name → its statistic and threshold for one sample:
+#: f(state, rule, t, θ̂, σ, innovation spike, all estimates) → (statistic, threshold)
+STATISTICS = {"threshold": _threshold, "cusum": _cusum, "rebase": _rebase,
+              "load_baseline": _load_baseline, "level": _level, "offset": _offset,
+              "steps": _steps}
 
 
 def _bound(r: FaultRule, st: _State, sigma: float) -> float:
