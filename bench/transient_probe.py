@@ -15,7 +15,9 @@ from the ``ekf_nl_shift`` posterior, with the true pre-step f_a and Q_l (what a 
 booked them right would have) and the gear twist that Q_l implies; ``--start balance`` also
 sets the integrator from the current balance of that f_a and Q_l (and, with no load, takes
 the backlash side as a nuisance); ``--start ledger`` runs the test as a detector would, at
-the shipped ``steps`` rule's settled events with its bookings (``_ledger_job``). Uses the ground truth
+the shipped ``steps`` rule's settled events with its bookings (``_ledger_job``); ``--start
+fit`` as ``ledger``, with the gear's twist, load speed and integrator fitted on a grid to the
+6 samples before the onset (``_fit_pre``). Uses the ground truth
 throughout: a design probe, not a detector. Results: docs/CONTINUOUS_DESIGN.md, "The
 transient from a plant model".
 
@@ -49,7 +51,7 @@ def _events(sc):
 
 def _job(args):
     setn, seed, window, model_kind, start, duration = args
-    if start == "ledger":
+    if start in ("ledger", "fit"):
         return _ledger_job(args)
     from fdi_ros.models.actuator import ActuatorParams, make_model
     from fdi_ros.models.base import Integrator
@@ -138,6 +140,32 @@ def _predict(model, q, x0, fa0, ql0, d, nref, meas, sides, sizes, nsub=200):
     return [float(sse[hyp == i].min()) for i in range(3)]
 
 
+PRE = 6          # --start fit: samples before the step the gear's state is fitted on
+
+
+def _fit_pre(model, q, x_start, fa0, ql0, nref, meas, nsub=200):
+    """The state at the end of ``len(meas)`` samples from ``x_start`` whose predicted n_m fits
+    ``meas`` best, over a grid of the states the soft filter does not give: the gear twist
+    (±1.5 mrad around the start's), the load speed (±2 rad/s motor-side) and the integrator
+    (±0.3 rad)."""
+    grid = [(tw, nl, i2) for tw in (-1.5e-3, -0.75e-3, 0.0, 0.75e-3, 1.5e-3)
+            for nl in (-2.0, 0.0, 2.0) for i2 in (-0.3, 0.0, 0.3)]
+    X = np.repeat(x_start[None], len(grid), 0)
+    X[:, 5] -= np.array([g[0] for g in grid])
+    X[:, 3] += np.array([g[1] for g in grid]) / q.N
+    X[:, 1] += np.array([g[2] for g in grid])
+    P = np.zeros((len(grid), 4))
+    P[:, 0], P[:, 2] = fa0, ql0
+    h = 0.01 / nsub
+    sse = np.zeros(len(grid))
+    for k in range(len(meas)):
+        u = np.full((len(grid), 1), nref[k])
+        for _ in range(nsub):
+            X = model.step(X, u, P, h)
+        sse += (X[:, 2] - meas[k]) ** 2
+    return X[int(np.argmin(sse))]
+
+
 def _ledger_job(args):
     """``--start ledger``: at every event the shipped ``steps`` rule settles, as a detector
     would run the test: the booking (L, F) of the rule's best hypothesis before the event,
@@ -176,7 +204,8 @@ def _ledger_job(args):
         led = det._st["actuator_current"].ledger
         if pend is None or led.ev is not None or len(pend[1]) + 1 < S.SETTLE:
             continue
-        m0, xs, (_c, L, F, _uL, _uF) = pend
+        m0, xs, book = pend
+        L, F = book[1], book[2]
         xs = xs + [est["f_a"][0]]
         d = float(np.median(xs[2:])) - m0
         ks = k - (len(xs) - 1)
@@ -187,12 +216,17 @@ def _ledger_job(args):
         for k0 in (ks - 2, ks - 1):
             if k0 < 0 or k0 + 1 + window > len(rr.t):
                 continue
-            x0 = rr.z[k0][ix].copy()
+            ks0 = k0 - PRE if start == "fit" else k0
+            if ks0 < 0:
+                continue
+            x0 = rr.z[ks0][ix].copy()
             x0[3] = x0[2] / q.N
             x0[1] = (ql0 / LOAD_PER_AMP - fa0 - q.Kr * (x0[0] - x0[2])) * q.taui / q.Kr
             x0[5] = x0[4] - (ql0 / q.kg + np.sign(ql0) * q.beta)
+            if start == "fit":
+                x0 = _fit_pre(model, q, x0, fa0, ql0, sim.n_ref[ks0:k0], sim.n_m_meas[ks0 + 1:k0 + 1])
             r = _predict(model, q, x0, fa0, ql0, d, sim.n_ref[k0:k0 + window],
-                         sim.n_m_meas[k0 + 1:k0 + 1 + window], sides, sizes)
+                         sim.n_m_meas[k0 + 1:k0 + 1 + window], (0.0,) if start == "fit" else sides, sizes)
             if best is None or min(r) < min(best):
                 best = r
         if best is not None:
@@ -208,7 +242,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--window", type=int, default=4, help="samples after the step")
     ap.add_argument("--model", choices=("complex", "soft"), default="complex")
-    ap.add_argument("--start", choices=("true", "ekf", "balance", "ledger"), default="true")
+    ap.add_argument("--start", choices=("true", "ekf", "balance", "ledger", "fit"), default="true")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
     jobs = [(s, 10000 + i, a.window, a.model, a.start, a.duration) for i in range(a.runs) for s in (3, 4)]
@@ -218,7 +252,7 @@ def main(argv=None) -> int:
     print("| set | step | n | right type | LLR p5 / p50 / p95 |")
     print("|---|---|---|---|---|")
     for s in (3, 4):
-        for kind in KINDS + (("none", "multi") if a.start == "ledger" else ()):
+        for kind in KINDS + (("none", "multi") if a.start in ("ledger", "fit") else ()):
             v = np.array([r[2] for r in res if r[0] == s and r[1] == kind])
             if len(v) and kind in ("none", "multi"):
                 print(f"| {s} | {kind} (no single true step) | {len(v)} | – | – |")
