@@ -139,19 +139,26 @@ class StepLedger:
 
     def _age(self, r, dt: float) -> None:
         """Open loads and faults end at some rate: a booking that keeps more open than the
-        data need, or keeps it open longer, falls behind its alternatives."""
+        data need, or keeps it open longer, falls behind its alternatives (the arithmetic of
+        :meth:`open_cost`, inline: this runs at every sample)."""
+        c, cap = r.cost_open, r.cost_fault
         hy = []
-        for h in self.hyps:
-            cost, aL, aF = h[0], h[5], h[6]
-            if h[1]:
-                cost += self.open_cost(r, aL + dt) - self.open_cost(r, aL)
+        for cost, L, F, uL, uF, aL, aF in self.hyps:
+            if L:
+                if c > 0 and c * aL < cap:
+                    cost += min(c * (aL + dt), cap) - c * aL
                 aL += dt
-            if h[2]:
-                cost += self.open_cost(r, aF + dt) - self.open_cost(r, aF)
+            if F:
+                if c > 0 and c * aF < cap:
+                    cost += min(c * (aF + dt), cap) - c * aF
                 aF += dt
-            hy.append((cost,) + h[1:5] + (aL, aF))
-        hy.sort()
-        self.hyps = [(h[0] - hy[0][0],) + h[1:] for h in hy]
+            hy.append((cost, L, F, uL, uF, aL, aF))
+        if len(hy) > 1:
+            hy.sort()
+            c0 = hy[0][0]
+            if c0:
+                hy = [(h[0] - c0,) + h[1:] for h in hy]
+        self.hyps = hy
 
     # ------------------------------------------------------------ one sample
     def update(self, r, t: float, x: float, sat: bool) -> float:
