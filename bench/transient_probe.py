@@ -17,7 +17,8 @@ sets the integrator from the current balance of that f_a and Q_l (and, with no l
 the backlash side as a nuisance); ``--start ledger`` runs the test as a detector would, at
 the shipped ``steps`` rule's settled events with its bookings (``_ledger_job``); ``--start
 fit`` as ``ledger``, with the gear's twist, load speed and integrator fitted on a grid to the
-6 samples before the onset (``_fit_pre``). Uses the ground truth
+6 samples before the onset (``_fit_pre``); ``--start joint`` fits that grid, the phase and the
+size per hypothesis to the samples before and after the onset together (``_joint``). Uses the ground truth
 throughout: a design probe, not a detector. Results: docs/CONTINUOUS_DESIGN.md, "The
 transient from a plant model".
 
@@ -26,6 +27,7 @@ transient from a plant model".
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
@@ -51,7 +53,7 @@ def _events(sc):
 
 def _job(args):
     setn, seed, window, model_kind, start, duration = args
-    if start in ("ledger", "fit"):
+    if start in ("ledger", "fit", "joint"):
         return _ledger_job(args)
     from fdi_ros.models.actuator import ActuatorParams, make_model
     from fdi_ros.models.base import Integrator
@@ -166,6 +168,37 @@ def _fit_pre(model, q, x_start, fa0, ql0, nref, meas, nsub=200):
     return X[int(np.argmin(sse))]
 
 
+def _joint(model, q, x_start, fa0, ql0, d, nref, meas, npre, sizes, nsub=200):
+    """``--start joint``: per hypothesis (current step, load step) the smallest squared n_m
+    error over the ``npre`` samples before the step and the samples after it together, over
+    the grid of :func:`_fit_pre` (twist, load speed, integrator at the start), the phase and
+    the size factor."""
+    nui = [(tw, nl, i2) for tw in (-1.5e-3, -0.75e-3, 0.0, 0.75e-3, 1.5e-3)
+           for nl in (-2.0, 0.0, 2.0) for i2 in (-0.3, 0.0, 0.3)]
+    grid = [(hy, ph, fz, g) for hy in (0, 1) for ph in PHASES for fz in sizes for g in nui]
+    hyp = np.array([g[0] for g in grid])
+    ph = np.array([g[1] for g in grid])
+    dd = d * np.array([g[2] for g in grid])
+    X = np.repeat(x_start[None], len(grid), 0)
+    X[:, 5] -= np.array([g[3][0] for g in grid])
+    X[:, 3] += np.array([g[3][1] for g in grid]) / q.N
+    X[:, 1] += np.array([g[3][2] for g in grid])
+    h = 0.01 / nsub
+    sse = np.zeros(len(grid))
+    for k in range(len(meas)):
+        u = np.full((len(grid), 1), nref[k])
+        kk = k - npre                      # sample index relative to the step's interval
+        for j in range(nsub):
+            on = (kk + (j + 0.5) / nsub) >= ph if kk >= 0 else np.zeros(len(grid), bool)
+            P = np.zeros((len(grid), 4))
+            P[:, 0], P[:, 2] = fa0, ql0
+            P[:, 0] += np.where(on & (hyp == 0), dd, 0.0)
+            P[:, 2] -= np.where(on & (hyp == 1), LOAD_PER_AMP * dd, 0.0)
+            X = model.step(X, u, P, h)
+        sse += (X[:, 2] - meas[k]) ** 2
+    return [float(sse[hyp == 0].min()), float(sse[hyp == 1].min()), math.inf]
+
+
 def _ledger_job(args):
     """``--start ledger``: at every event the shipped ``steps`` rule settles, as a detector
     would run the test: the booking (L, F) of the rule's best hypothesis before the event,
@@ -216,13 +249,19 @@ def _ledger_job(args):
         for k0 in (ks - 2, ks - 1):
             if k0 < 0 or k0 + 1 + window > len(rr.t):
                 continue
-            ks0 = k0 - PRE if start == "fit" else k0
+            ks0 = k0 - PRE if start in ("fit", "joint") else k0
             if ks0 < 0:
                 continue
             x0 = rr.z[ks0][ix].copy()
             x0[3] = x0[2] / q.N
             x0[1] = (ql0 / LOAD_PER_AMP - fa0 - q.Kr * (x0[0] - x0[2])) * q.taui / q.Kr
             x0[5] = x0[4] - (ql0 / q.kg + np.sign(ql0) * q.beta)
+            if start == "joint":
+                r = _joint(model, q, x0, fa0, ql0, d, sim.n_ref[ks0:k0 + window],
+                           sim.n_m_meas[ks0 + 1:k0 + 1 + window], PRE, sizes)
+                if best is None or min(r) < min(best):
+                    best = r
+                continue
             if start == "fit":
                 x0 = _fit_pre(model, q, x0, fa0, ql0, sim.n_ref[ks0:k0], sim.n_m_meas[ks0 + 1:k0 + 1])
             r = _predict(model, q, x0, fa0, ql0, d, sim.n_ref[k0:k0 + window],
@@ -242,7 +281,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--window", type=int, default=4, help="samples after the step")
     ap.add_argument("--model", choices=("complex", "soft"), default="complex")
-    ap.add_argument("--start", choices=("true", "ekf", "balance", "ledger", "fit"), default="true")
+    ap.add_argument("--start", choices=("true", "ekf", "balance", "ledger", "fit", "joint"), default="true")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
     jobs = [(s, 10000 + i, a.window, a.model, a.start, a.duration) for i in range(a.runs) for s in (3, 4)]
@@ -252,7 +291,7 @@ def main(argv=None) -> int:
     print("| set | step | n | right type | LLR p5 / p50 / p95 |")
     print("|---|---|---|---|---|")
     for s in (3, 4):
-        for kind in KINDS + (("none", "multi") if a.start in ("ledger", "fit") else ()):
+        for kind in KINDS + (("none", "multi") if a.start in ("ledger", "fit", "joint") else ()):
             v = np.array([r[2] for r in res if r[0] == s and r[1] == kind])
             if len(v) and kind in ("none", "multi"):
                 print(f"| {s} | {kind} (no single true step) | {len(v)} | – | – |")
