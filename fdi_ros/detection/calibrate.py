@@ -16,6 +16,7 @@ from dataclasses import replace
 import yaml
 
 from ..detection.detector import FAULTS, RULES_WITH_C, FaultRule
+from ..detection.steps import SETTINGS as STEPS_SETTINGS
 from ..evaluation.runner import max_statistics, run
 
 DEFAULT_RULES = {
@@ -152,11 +153,8 @@ def detector_yaml(rules: list[FaultRule], *, hardware_id="industrial_actuator", 
         if r.rule == "offset":
             sec.update(tau=r.tau, clear_fraction=r.clear_fraction)
         if r.rule == "steps":
-            sec.update(tau=r.tau, event=r.event, size_sigma=r.size_sigma, size_rel=r.size_rel,
-                       sigma_split=r.sigma_split, sigma_sat=r.sigma_sat, cost_fault=r.cost_fault,
-                       cost_load=r.cost_load, cost_overlap=r.cost_overlap, cost_open=r.cost_open,
-                       load_sign=r.load_sign,
-                       sat_demand=list(r.sat_demand))
+            sec.update(tau=r.tau, **{k: getattr(r, k) for k in STEPS_SETTINGS})
+            sec["sat_demand"] = list(r.sat_demand)
         if r.ambiguous_load > 0:
             sec["ambiguous_load"] = r.ambiguous_load
         sec["warmup"] = r.warmup

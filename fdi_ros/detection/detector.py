@@ -85,6 +85,7 @@ from ..params import FAULT_RULE, ParamError
 from ..params import by_name as schema_by_name
 from ..params import check
 from ..params import names as schema_names
+from .steps import SETTINGS as STEPS_SETTINGS
 from .steps import StepLedger, demand_at_limit
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -95,7 +96,7 @@ FAULTS = {
 }
 
 
-RULES = ("threshold", "cusum", "rebase", "load_baseline", "level", "offset", "steps")
+RULES = schema_by_name(FAULT_RULE)["rule"].choices      # the schema's list of rules
 #: the rules decided against a threshold C (the CUSUM's is h)
 RULES_WITH_C = tuple(r for r in RULES if r != "cusum")
 
@@ -191,12 +192,8 @@ class FaultRule:
                    step_hold=num("step_hold", 0, 0, True),
                    load_margin=num("load_margin", 0.0, 1.0), load_clear=num("load_clear", 0.0, 0.5),
                    ambiguous_load=num("ambiguous_load", 0.0, 0.0),
-                   clear_fraction=num("clear_fraction"), event=num("event"),
-                   size_sigma=num("size_sigma"), size_rel=num("size_rel"),
-                   sigma_split=num("sigma_split"), sigma_sat=num("sigma_sat"),
-                   cost_fault=num("cost_fault"), cost_load=num("cost_load"),
-                   cost_overlap=num("cost_overlap"), cost_open=num("cost_open"),
-                   load_sign=num("load_sign"),
+                   clear_fraction=num("clear_fraction"),
+                   **{k: num(k) for k in STEPS_SETTINGS if k != "sat_demand"},
                    sat_demand=_sat_demand(fault, num("sat_demand")))
 
 

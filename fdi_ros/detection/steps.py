@@ -53,6 +53,11 @@ DECIDE = 3          # samples after which a pending step is decided provisionall
 CANCEL = 3          # samples back within event/2 that make an event a transient
 HISTORIES = 8       # bookings kept
 SAT_LEAD = 2        # samples a limit sample may precede an event and still mark it
+#: the estimates the drive demand of ``sat_demand`` is computed from
+DEMAND_ESTIMATES = ("n_f", "n_m", "i2")
+#: the rule's own settings (besides C, tau, direction and the persistence counts)
+SETTINGS = ("event", "size_sigma", "size_rel", "sigma_split", "sigma_sat", "cost_fault",
+            "cost_load", "cost_overlap", "cost_open", "load_sign", "sat_demand")
 
 
 class StepLedger:
@@ -131,16 +136,11 @@ class StepLedger:
         return c
 
     # ------------------------------------------------------------ ageing
-    @staticmethod
-    def open_cost(r, age: float) -> float:
-        """What keeping an item open for ``age`` seconds has cost in all: cost_open per
-        second, never more than cost_fault."""
-        return min(r.cost_open * age, r.cost_fault) if r.cost_open > 0 else 0.0
-
     def _age(self, r, dt: float) -> None:
         """Open loads and faults end at some rate: a booking that keeps more open than the
-        data need, or keeps it open longer, falls behind its alternatives (the arithmetic of
-        :meth:`open_cost`, inline: this runs at every sample)."""
+        data need, or keeps it open longer, falls behind its alternatives. An item open for
+        a seconds has cost min(cost_open·a, cost_fault) in all (inline: this runs at every
+        sample)."""
         c, cap = r.cost_open, r.cost_fault
         hy = []
         for cost, L, F, uL, uF, aL, aF in self.hyps:
@@ -223,7 +223,7 @@ def demand_at_limit(r, estimates: dict) -> bool:
         return False
     kr, taui, lim = r.sat_demand
     try:
-        nf, nm, i2 = (estimates[k][0] for k in ("n_f", "n_m", "i2"))
+        nf, nm, i2 = (estimates[k][0] for k in DEMAND_ESTIMATES)
     except KeyError:
         return False
     fa = estimates.get(r.param, (0.0, 0.0))[0]

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..detection.detector import Detector, FaultRule
+from ..detection.steps import DEMAND_ESTIMATES
 from ..estimation.config import EKFConfig
 from ..estimation.ekf import ParameterEKF, RejectedSample
 
@@ -86,7 +87,7 @@ def run(data, ekf_cfg: EKFConfig, rules: list[FaultRule], ekf: ParameterEKF | No
     if batch is not None:
         z[:], sg[:], nis[:] = batch[0], batch[1], batch[2]
         wanted = ({r.param for r in rules} | {r.step_gate_param for r in rules if r.step_gate > 0}
-                  | {n for r in rules if r.rule == "steps" and r.sat_demand for n in ("n_f", "n_m", "i2")})
+                  | {n for r in rules if r.rule == "steps" and r.sat_demand for n in DEMAND_ESTIMATES})
         cols = [(nm, i) for i, nm in enumerate(ekf.names) if nm in wanted]
         for k in range(K):
             zk, sk = z[k], sg[k]
