@@ -117,7 +117,7 @@ def measure(kind: str, N: int, K: int, rate: float, window: int, tmp: Path) -> d
         args, count_topic = ["--params-file", str(pf)], "fdi/estimate"
         jnames, cnames = ["motor", "servo"], ["motor"]
     feeder = Feeder(count_topic, "actuator/joint_states", "actuator/speed_command")
-    node = (RelayProcess if kind == "relay" else NodeProcess)(kind, args, log_dir=tmp)
+    node = _relay_process(tmp) if kind == "relay" else NodeProcess(kind, args, log_dir=tmp)
     try:
         end = time.monotonic() + 120
         while not feeder.matched():
@@ -221,34 +221,15 @@ def relay_main() -> int:
     return 0
 
 
-class RelayProcess:
-    """The relay node as a subprocess, with NodeProcess's interface (``proc``, ``poll``,
-    ``output``, ``stop``)."""
+def _relay_process(log_dir):
+    """The relay node as a subprocess (``--relay-node``), with NodeProcess's interface."""
+    from fdi_ros.nodes.harness import NodeProcess
 
-    def __init__(self, kind, args, log_dir):
-        import subprocess
-        self.log_path = Path(log_dir) / f"relay.{os.getpid()}.log"
-        self._log = open(self.log_path, "w+")
-        self.proc = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--relay-node"],
-                                     stdout=self._log, stderr=subprocess.STDOUT)
+    class RelayProcess(NodeProcess):
+        def command(self, node):
+            return [sys.executable, os.path.abspath(__file__), "--relay-node"]
 
-    def poll(self):
-        return self.proc.poll()
-
-    def output(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text()
-
-    def stop(self):
-        import signal
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10)
-            except Exception:
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
+    return RelayProcess("relay", log_dir=log_dir)
 
 
 def _claim_domain():
